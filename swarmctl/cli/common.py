@@ -1,0 +1,28 @@
+"""Helpers shared by the commands: one-line errors with exit code 2."""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Iterator
+
+import typer
+from rich.console import Console
+
+from swarmctl.errors import SwarmctlError
+
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+def fail(message: str) -> None:
+    """Print `error: message` on one line to stderr and exit with code 2."""
+    err_console.print(f"error: {message}", markup=False)
+    raise typer.Exit(2)
+
+
+@contextlib.contextmanager
+def user_errors() -> Iterator[None]:
+    """Turn SwarmctlError (bad config, scenario, run file...) into a one-line error, exit 2."""
+    try:
+        yield
+    except SwarmctlError as err:
+        fail(str(err))

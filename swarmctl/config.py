@@ -1,0 +1,419 @@
+"""Configuration: frozen dataclasses whose defaults are the paper's values (in SI units).
+
+`configs/paper.toml` spells out the same values with the paper's symbols; a test keeps the
+two equal, so no file is needed to run. Lengths from the paper's Table 2 are in 10 m pixels
+and appear here multiplied by 10 (see docs/model.md).
+
+    cfg = load_config("configs/paper.toml", overrides=["env.dt=0.1"])
+
+Unknown keys, wrong types and out-of-range values raise `ConfigError` naming the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any, Iterable
+
+from swarmctl.errors import ConfigError
+
+TERMS = (
+    "edge",
+    "obs",
+    "goal",
+    "follow",
+    "stagnation",
+    "time_penalty",
+    "speed",
+    "reachstep",
+    "termination",
+    "dtgo",
+)
+"""Names of the reward terms of Section 3.3, in the column order of `rewards.terms`."""
+
+SCENARIOS = ("paper", "random")
+REWARDS = ("masac-ca", "masac")
+
+
+def _check(ok: bool, key: str, message: str) -> None:
+    if not ok:
+        raise ConfigError(key, message)
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        _check(math.isfinite(value) and value > 0, name, f"must be > 0, got {value!r}")
+
+
+def _non_negative(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        _check(math.isfinite(value) and value >= 0, name, f"must be >= 0, got {value!r}")
+
+
+def _non_positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        _check(math.isfinite(value) and value <= 0, name, f"must be <= 0 (a penalty), got {value!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RoleLimits:
+    """Kinematic limits of one role (Section 5.1). Speeds m/s, accel m/s^2, turn rate rad/s."""
+
+    speed_min: float
+    speed_max: float
+    accel_max: float
+    turn_rate_max: float
+
+    def __post_init__(self) -> None:
+        _positive(self, "speed_min", "speed_max", "accel_max", "turn_rate_max")
+        _check(self.speed_min <= self.speed_max, "speed_min", f"must be <= speed_max ({self.speed_max})")
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvConfig:
+    """The simulated world (Section 5.1, Table 2). Lengths m, times s, steps counted."""
+
+    width: float = 10_000.0  # plane x extent (m)
+    height: float = 8_000.0  # plane y extent (m)
+    dt: float = 1.0  # Delta t of Eq. (2) in training (s)
+    eval_dt: float = 0.1  # Delta t in evaluation (s)
+    wingmen: int = 1  # K = N - 1
+    obstacles: int = 1  # number of circular zones
+    obstacle_radius: float = 200.0  # R_O / d_O (20 px)
+    obstacle_speed: float = 0.0  # m/s; > 0 makes obstacles move (dynamic obstacle)
+    goal_radius: float = 400.0  # D1 (40 px)
+    max_steps: int = 1000  # leader timeout (steps)
+    arrival_window: int = 10  # T_max: wingmen must arrive within this many steps of the leader
+    scenario: str = "paper"  # "paper" | "random"
+    reward: str = "masac-ca"  # "masac-ca" | "masac"
+    goal_perturb: bool = False  # robustness test of Section 5.3.3
+    goal_perturb_start: int = 80  # first perturbed frame (step)
+    goal_perturb_end: int = 180  # last perturbed frame (step)
+    goal_perturb_sigma: float = 100.0  # m, std of the goal offset in perturbed frames
+    leader: RoleLimits = field(
+        default_factory=lambda: RoleLimits(speed_min=100.0, speed_max=200.0, accel_max=3.0, turn_rate_max=0.6)
+    )
+    wingman: RoleLimits = field(
+        default_factory=lambda: RoleLimits(speed_min=100.0, speed_max=500.0, accel_max=8.0, turn_rate_max=1.2)
+    )
+
+    def __post_init__(self) -> None:
+        _positive(self, "width", "height", "dt", "eval_dt", "obstacle_radius", "goal_radius")
+        _non_negative(self, "obstacle_speed", "goal_perturb_sigma")
+        _check(self.wingmen >= 1, "wingmen", f"must be >= 1, got {self.wingmen}")
+        _check(self.obstacles >= 0, "obstacles", f"must be >= 0, got {self.obstacles}")
+        _check(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
+        _check(self.arrival_window >= 1, "arrival_window", f"must be >= 1, got {self.arrival_window}")
+        _check(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}, got {self.scenario!r}")
+        _check(self.reward in REWARDS, "reward", f"must be one of {REWARDS}, got {self.reward!r}")
+        _check(
+            0 <= self.goal_perturb_start <= self.goal_perturb_end,
+            "goal_perturb_start",
+            f"must satisfy 0 <= start <= goal_perturb_end ({self.goal_perturb_end})",
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class TermWeights:
+    """The weights w of Eq. (15) and of the wingman reward; the paper gives none, so all start at 1."""
+
+    edge: float = 1.0
+    obs: float = 1.0
+    goal: float = 1.0
+    follow: float = 1.0
+    stagnation: float = 1.0
+    time_penalty: float = 1.0
+    speed: float = 1.0
+    reachstep: float = 1.0
+    termination: float = 1.0
+    dtgo: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in TERMS:
+            value = getattr(self, name)
+            _check(math.isfinite(value), name, f"must be finite, got {value!r}")
+
+    def vector(self) -> tuple[float, ...]:
+        """Weights in `TERMS` order."""
+        return tuple(getattr(self, name) for name in TERMS)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RoleReward:
+    """Per-role coefficients of Table 2. Penalties are stored with their sign."""
+
+    goal_reward: float  # P: reward on arrival
+    collision_penalty: float = -500.0  # P1
+    boundary_coef: float = -50.0  # C1
+    boundary_threshold: float = 200.0  # S1 (m, 20 px)
+    heading_coef: float  # C2: goal term is -C2 |phi| (phi in rad) before arrival
+    formation_coef: float  # C3
+    stagnation_coef: float  # C4: stagnation term is -C4 N_S
+    time_coef: float  # C5 (negative)
+    tgo_coef: float = 0.0  # C7: dtgo term is -C7 |t_go,k - t_go,0| (wingmen only)
+    weights: TermWeights = field(default_factory=TermWeights)
+
+    def __post_init__(self) -> None:
+        _non_positive(self, "collision_penalty", "boundary_coef", "time_coef")
+        _non_negative(self, "goal_reward", "heading_coef", "formation_coef", "stagnation_coef", "tgo_coef")
+        _positive(self, "boundary_threshold")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MasacReward:
+    """Coefficients of the baseline MASAC reward (Fang et al. 2024), see docs/model.md."""
+
+    goal_distance_coef: float = 1e-3  # per m: goal term is -coef * d_G before arrival
+    formation_distance: float = 500.0  # m (50 px): constant formation reward inside
+    formation_reward: float = 1.0  # per wingman per step inside formation_distance
+    formation_distance_coef: float = 1e-3  # per m: penalty -coef * l_i outside it
+    speed_bonus: float = 1.0  # per step when within formation_distance and |dv| < speed_tolerance
+
+    def __post_init__(self) -> None:
+        _non_negative(self, "goal_distance_coef", "formation_reward", "formation_distance_coef", "speed_bonus")
+        _positive(self, "formation_distance")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardConfig:
+    """Table 2's reward parameters shared by both roles, plus each role's own."""
+
+    proximity_threshold: float = 500.0  # D2 (m, 50 px): edge penalty halves inside it
+    formation_distance: float = 300.0  # D (m, 30 px): ideal leader-slot distance
+    formation_sigma: float = 150.0  # sigma (m, 15 px)
+    coordination_distance: float = 500.0  # D3 (m, 50 px)
+    speed_tolerance: float = 20.0  # C6 (m/s, 2 px/s)
+    stagnation_distance: float = 50.0  # N_max (m per 1 s of flight, 5 px)
+    formation_reward: float = 1500.0  # P2
+    mission_reward: float = 1000.0  # P3
+    reachstep_max: float = 200.0  # r_reachstep = max - slope * dt_i
+    reachstep_slope: float = 20.0
+    tgo_cap: float = 10.0  # s: |t_go difference| is clipped to this (the paper leaves it unbounded)
+    tgo_speed_floor: float = 1.0  # m/s: closing speed floor in t_go = d / V_C
+    leader: RoleReward = field(
+        default_factory=lambda: RoleReward(
+            goal_reward=2000.0, heading_coef=10.0, formation_coef=300.0, stagnation_coef=0.1, time_coef=-0.6
+        )
+    )
+    wingman: RoleReward = field(
+        default_factory=lambda: RoleReward(
+            goal_reward=1000.0,
+            heading_coef=5.0,
+            formation_coef=400.0,
+            stagnation_coef=1.0,
+            time_coef=-0.5,
+            tgo_coef=100.0,
+        )
+    )
+    masac: MasacReward = field(default_factory=MasacReward)
+
+    def __post_init__(self) -> None:
+        _positive(
+            self,
+            "proximity_threshold",
+            "formation_distance",
+            "formation_sigma",
+            "coordination_distance",
+            "speed_tolerance",
+            "stagnation_distance",
+            "tgo_cap",
+            "tgo_speed_floor",
+        )
+        _non_negative(self, "formation_reward", "mission_reward", "reachstep_max", "reachstep_slope")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SacConfig:
+    """Table 1 and Section 5.1: the SAC learner's hyperparameters."""
+
+    actor_lr: float = 1e-3
+    critic_lr: float = 3e-3
+    alpha_lr: float = 3e-4
+    tau: float = 0.01
+    gamma: float = 0.9
+    batch_size: int = 128
+    hidden: tuple[int, ...] = (256, 256)
+    init_std: float = 0.1  # weights ~ N(0, 0.1), read as std (torch.nn.init.normal_)
+    initial_alpha: float = 1.0
+    target_entropy: float = -2.0  # -|A|; the paper gives none
+    ou_sigma: float = 0.1
+    ou_theta: float = 0.1
+    ou_dt: float = 0.01
+    ou_episodes: int = 20  # OU noise only in the first episodes
+
+    def __post_init__(self) -> None:
+        _positive(self, "actor_lr", "critic_lr", "alpha_lr", "init_std", "initial_alpha", "ou_dt")
+        _non_negative(self, "ou_sigma", "ou_theta")
+        _check(0 < self.tau <= 1, "tau", f"must be in (0, 1], got {self.tau}")
+        _check(0 <= self.gamma < 1, "gamma", f"must be in [0, 1), got {self.gamma}")
+        _check(self.batch_size >= 1, "batch_size", f"must be >= 1, got {self.batch_size}")
+        _check(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "hidden", "must be positive sizes")
+        _check(self.ou_episodes >= 0, "ou_episodes", f"must be >= 0, got {self.ou_episodes}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """The training schedule (Table 1, Algorithm 1)."""
+
+    episodes: int = 800  # Maxepisode
+    replay_capacity: int = 20_000  # replay buffer B
+    learning_starts: int = 128  # updates begin once the replay holds M = batch transitions
+    updates_per_step: float = 1.0  # update-to-data ratio (Algorithm 1: one per env step)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
+        _check(self.replay_capacity >= 1, "replay_capacity", f"must be >= 1, got {self.replay_capacity}")
+        _check(self.learning_starts >= 1, "learning_starts", f"must be >= 1, got {self.learning_starts}")
+        _check(self.updates_per_step > 0, "updates_per_step", f"must be > 0, got {self.updates_per_step}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """The whole resolved configuration of a run."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    sac: SacConfig = field(default_factory=SacConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def _coerce(value: Any, default: Any, key: str) -> Any:
+    """`value` converted to the type of `default`, or ConfigError naming `key`."""
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+    elif isinstance(default, int):
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif isinstance(default, float):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif isinstance(default, str):
+        if isinstance(value, str):
+            return value
+    elif isinstance(default, tuple):
+        if isinstance(value, (list, tuple)) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            return tuple(value)
+    raise ConfigError(key, f"expected {type(default).__name__}, got {value!r}")
+
+
+def _merge(base: Any, data: Any, prefix: str) -> Any:
+    """A copy of dataclass `base` with the entries of the nested dict `data` applied."""
+    if not isinstance(data, dict):
+        raise ConfigError(prefix.rstrip("."), f"expected a table, got {data!r}")
+    names = {f.name for f in fields(base)}
+    changes = {}
+    for key, value in data.items():
+        if key not in names:
+            raise ConfigError(f"{prefix}{key}", "unknown config key")
+        current = getattr(base, key)
+        if is_dataclass(current):
+            changes[key] = _merge(current, value, f"{prefix}{key}.")
+        else:
+            changes[key] = _coerce(value, current, f"{prefix}{key}")
+    try:
+        return replace(base, **changes)
+    except ConfigError as err:
+        raise err.under(prefix) from None
+
+
+def _parse_override(text: str) -> dict[str, Any]:
+    """``"env.leader.speed_max=300"`` as the nested dict ``{"env": {"leader": {"speed_max": 300}}}``."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ConfigError(key, f"override {text!r} must look like section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word such as masac-ca is taken as a string
+    nested: dict[str, Any] = {}
+    node = nested
+    parts = key.split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    return nested
+
+
+def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
+    """The configuration from TOML file `path` (defaults if None) with `section.key=value` overrides.
+
+    Raises ConfigError for a missing or unparsable file, an unknown key, a wrong type or
+    an out-of-range value; the message names the key.
+    """
+    cfg = Config()
+    if path is not None:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError("", f"config file not found: {path}") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError("", f"cannot read config file {path}: {err}") from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError("", f"config file {path} is not valid TOML: {err}") from None
+        cfg = _merge(cfg, data, "")
+    for text in overrides:
+        cfg = _merge(cfg, _parse_override(text), "")
+    return cfg
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    """A Config from the nested dict form (as saved in a run), validated like a file."""
+    return _merge(Config(), data, "")
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Nested plain-dict form of a config dataclass (tuples become lists)."""
+    out: dict[str, Any] = {}
+    for f in fields(cfg):
+        value = getattr(cfg, f.name)
+        if is_dataclass(value):
+            out[f.name] = to_dict(value)
+        elif isinstance(value, tuple):
+            out[f.name] = list(value)
+        else:
+            out[f.name] = value
+    return out
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def to_toml(cfg: Config) -> str:
+    """The resolved config as TOML text that `load_config` reads back to an equal Config."""
+    lines: list[str] = []
+
+    def emit(table: dict[str, Any], name: str) -> None:
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        if name:
+            lines.append(f"[{name}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+        lines.append("")
+        for k, v in table.items():
+            if isinstance(v, dict):
+                emit(v, f"{name}.{k}" if name else k)
+
+    emit(to_dict(cfg), "")
+    return "\n".join(lines).strip() + "\n"

@@ -1,0 +1,74 @@
+"""The paper's 10-dimensional observations (Section 3.3 (1)), normalised to about [-1, 1].
+
+Leader:  [x, y, psi, v, x_G, y_G, x_O, y_O, of, win]
+Wingman: [x, y, psi, v, x_G, y_G, x_O, y_O, x_0, y_0]
+
+Scaling (docs/model.md): x -> 2x/W - 1, y -> 2y/H - 1 (plane to [-1, 1]); psi -> psi/pi;
+v -> 2 (v - v_min)/(v_max - v_min) - 1 with the role's range; flags stay 0/1. (x_O, y_O) is
+the centre of the zone whose rim is nearest; with no zones it is (0, 0) and of = 0. Values
+are clipped to [-OBS_BOUND, OBS_BOUND] (only a UAV that just left the plane gets near it).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from swarmctl.env.core import SwarmEnv
+
+OBS_DIM = 10
+OBS_BOUND = 1.5
+LEADER_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "of", "win")
+WINGMAN_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "leader_x", "leader_y")
+
+
+def nearest_obstacle(obst_dist: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index (n, N) of the zone with the nearest rim and its centre distance (n, N) in m.
+
+    obst_dist (n, N, M) centre distances in m; radius (n, M) in m. With M = 0 the index is 0
+    and the distance +inf.
+    """
+    n, n_uavs, m = obst_dist.shape
+    if m == 0:
+        return np.zeros((n, n_uavs), dtype=np.int64), np.full((n, n_uavs), np.inf)
+    if m == 1:
+        return np.zeros((n, n_uavs), dtype=np.int64), obst_dist[..., 0]
+    idx = np.argmin(obst_dist - radius[:, None, :], axis=-1)
+    return idx, np.take_along_axis(obst_dist, idx[..., None], axis=-1)[..., 0]
+
+
+def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
+    """Observations (k, N, 10) float32 of sub-environments `rows` of `env`.
+
+    obst_dist (k, N, M) are the UAV-to-zone centre distances of those rows, in m.
+    """
+    cfg = env.cfg
+    pos, goal = env.pos[rows], env.goal[rows]
+    obst_pos, radius = env.obst_pos[rows], env.obst_radius[rows]
+    k, n_uavs = pos.shape[:2]
+    sx, sy = 2.0 / cfg.width, 2.0 / cfg.height
+    out = np.empty((k, n_uavs, OBS_DIM), dtype=np.float32)
+    out[..., 0] = pos[..., 0] * sx - 1.0
+    out[..., 1] = pos[..., 1] * sy - 1.0
+    out[..., 2] = env.heading[rows] / np.pi
+    span = np.maximum(env.speed_max - env.speed_min, 1e-9)
+    out[..., 3] = 2.0 * (env.speed[rows] - env.speed_min) / span - 1.0
+    out[..., 4] = goal[:, None, 0] * sx - 1.0
+    out[..., 5] = goal[:, None, 1] * sy - 1.0
+    idx, dist = nearest_obstacle(obst_dist, radius)
+    if obst_pos.shape[1]:
+        near = np.take_along_axis(obst_pos, idx[..., None], axis=1) if obst_pos.shape[1] > 1 else obst_pos[:, :1].repeat(n_uavs, 1)
+        out[..., 6] = near[..., 0] * sx - 1.0
+        out[..., 7] = near[..., 1] * sy - 1.0
+        near_r = np.take_along_axis(radius, idx[:, :1], axis=1)[:, 0]
+        out[:, 0, 8] = dist[:, 0] < 2.0 * near_r
+    else:
+        out[..., 6:8] = 0.0
+        out[:, 0, 8] = 0.0
+    out[:, 0, 9] = env.arrived[rows][:, 0]
+    out[:, 1:, 8] = out[:, :1, 0]
+    out[:, 1:, 9] = out[:, :1, 1]
+    np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
+    return out
