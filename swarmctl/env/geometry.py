@@ -9,8 +9,12 @@ import numpy as np
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """`angle` (rad, any shape) wrapped to the half-open interval (-pi, pi]."""
-    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
+    """`angle` (rad, any shape) wrapped to the half-open interval (-pi, pi].
+
+    Angles already inside are returned bit-for-bit unchanged.
+    """
+    out = angle - 2.0 * np.pi * np.ceil((angle - np.pi) / (2.0 * np.pi))
+    return np.where(out > np.pi, out - 2.0 * np.pi, out)  # rounding just above -pi
 
 
 def norm2(v: np.ndarray) -> np.ndarray:

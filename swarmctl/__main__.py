@@ -1,0 +1,5 @@
+"""`python -m swarmctl` runs the CLI."""
+
+from swarmctl.cli import main
+
+main()

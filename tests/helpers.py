@@ -1,0 +1,31 @@
+"""Small builders shared by the tests."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import replace
+
+from swarmctl.config import Config
+from swarmctl.env import SwarmEnv
+
+LINE = {
+    "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+    "wingmen": [{"x": 4700.0, "y": 4000.0, "heading": 0.0, "speed": 150.0}],
+    "goal": {"x": 8000.0, "y": 4000.0},
+    "obstacles": [{"x": 6500.0, "y": 4000.0, "radius": 200.0}],
+}
+
+
+def scenario(**changes):
+    """A deep copy of the issue's example placement with top-level entries replaced."""
+    out = copy.deepcopy(LINE)
+    out.update(copy.deepcopy(changes))
+    return out
+
+
+def make_env(n_envs=1, seed=0, auto_reset=True, overrides=(), **env_changes) -> SwarmEnv:
+    """A SwarmEnv on the default config with EnvConfig fields replaced."""
+    from swarmctl.config import load_config
+
+    cfg = load_config(None, list(overrides)) if overrides else Config()
+    return SwarmEnv(replace(cfg.env, **env_changes), cfg.reward, n_envs=n_envs, seed=seed, auto_reset=auto_reset)

@@ -1,0 +1,128 @@
+"""Configuration: the packaged defaults equal configs/paper.toml; bad keys and values are named."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from swarmctl.cli import app
+from swarmctl.config import Config, config_from_dict, load_config, to_toml
+from swarmctl.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "configs" / "paper.toml"
+
+
+def test_paper_toml_equals_builtin_defaults():
+    assert load_config(PAPER) == Config()
+    assert load_config(None) == Config()
+
+
+def test_paper_values_in_si_units():
+    cfg = Config()
+    assert cfg.env.obstacle_radius == 200.0 and cfg.env.goal_radius == 400.0  # 20 px, 40 px
+    assert cfg.reward.formation_distance == 300.0 and cfg.reward.formation_sigma == 150.0
+    assert (cfg.env.leader.speed_min, cfg.env.leader.speed_max) == (100.0, 200.0)
+    assert (cfg.env.wingman.accel_max, cfg.env.wingman.turn_rate_max) == (8.0, 1.2)
+    assert cfg.sac.gamma == 0.9 and cfg.sac.batch_size == 128 and cfg.train.replay_capacity == 20_000
+    assert cfg.reward.leader.weights.vector() == (1.0,) * 10
+
+
+def test_toml_round_trip():
+    cfg = load_config(None, ["env.dt=0.1", "sac.hidden=[64, 32]", "env.scenario=random"])
+    again = config_from_dict(tomllib.loads(to_toml(cfg)))
+    assert again == cfg
+    assert again.sac.hidden == (64, 32) and again.env.scenario == "random"
+
+
+def test_configs_are_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        Config().env.dt = 2.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("env.foo=1", "env.foo"),
+        ("env.leader.bogus=1", "env.leader.bogus"),
+        ("env.obstacle_radius=-5", "env.obstacle_radius"),
+        ("env.leader.speed_min=300", "env.leader.speed_min"),
+        ("env.dt=0", "env.dt"),
+        ("env.dt=-1", "env.dt"),
+        ("env.wingmen=0", "env.wingmen"),
+        ("env.scenario=moon", "env.scenario"),
+        ("sac.gamma=1.5", "sac.gamma"),
+        ("reward.leader.collision_penalty=500", "reward.leader.collision_penalty"),
+        ("reward.wingman.weights.goal=nan", "reward.wingman.weights.goal"),
+        ("env.max_steps=1.5", "env.max_steps"),
+        ("env.goal_perturb=3", "env.goal_perturb"),
+        ("env=3", "env"),
+    ],
+)
+def test_bad_values_name_the_key(override, key):
+    with pytest.raises(ConfigError) as err:
+        load_config(None, [override])
+    assert err.value.key == key
+    assert str(err.value).startswith(key)
+
+
+def test_unknown_key_in_file(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[env]\ndt = 1.0\nspeedd = 3\n")
+    with pytest.raises(ConfigError, match=r"env\.speedd: unknown config key"):
+        load_config(path)
+
+
+def test_unknown_section_in_file(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[nonsense]\na = 1\n")
+    with pytest.raises(ConfigError, match="nonsense"):
+        load_config(path)
+
+
+def test_missing_and_invalid_files(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(tmp_path / "missing.toml")
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[env\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(broken)
+
+
+def test_override_syntax():
+    assert load_config(None, ["env.reward=masac"]).env.reward == "masac"
+    assert load_config(None, ["env.dt=0.5"]).env.dt == 0.5
+    assert load_config(None, ["env.obstacles=3"]).env.obstacles == 3
+    with pytest.raises(ConfigError, match="section.key=value"):
+        load_config(None, ["env.dt"])
+
+
+def test_cli_config_prints_resolved_toml():
+    result = CliRunner().invoke(app, ["config", "--set", "env.dt=0.25"])
+    assert result.exit_code == 0
+    assert config_from_dict(tomllib.loads(result.stdout)).env.dt == 0.25
+
+
+def test_cli_bad_config_is_one_line_exit_2(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[env]\nobstacle_radius = -1.0\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarmctl", "config", "--config", str(path)], capture_output=True, text=True
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["error: env.obstacle_radius: must be > 0, got -1.0"]
+    assert "Traceback" not in proc.stderr
+
+
+def test_cli_help_lists_only_working_commands():
+    result = CliRunner().invoke(app, ["--help"])
+    assert result.exit_code == 0
+    assert "config" in result.stdout
+    for later in ("train", "eval", "export"):
+        assert later not in result.stdout.split("Commands")[-1]

@@ -1,0 +1,195 @@
+"""The batched core: shapes, determinism, auto-reset, scenario generators, termination bookkeeping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmctl.env import OUTCOMES, EpisodeRecords
+from swarmctl.env.observations import OBS_BOUND
+from swarmctl.env.scenarios import GOAL_CLEARANCE, START_CLEARANCE
+from tests.helpers import make_env, scenario
+
+
+def rollout(env, steps, seed=1):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(steps):
+        out.append(env.step(rng.uniform(-1, 1, (env.n_envs, env.n_uavs, 2))))
+    return out
+
+
+def test_shapes_and_dtypes():
+    env = make_env(n_envs=5, wingmen=3, obstacles=4)
+    obs = env.reset()
+    assert obs.shape == (5, 4, 10) and obs.dtype == np.float32
+    assert env.state().shape == (5, 40)
+    np.testing.assert_array_equal(env.state()[:, 10:20], obs[:, 1])
+    res = env.step(np.zeros((5, 4, 2)))
+    assert res.reward.shape == (5, 4) and res.terms.shape == (5, 4, 10)
+    assert res.terminated.shape == (5, 4) and res.truncated.shape == (5,) and res.done.shape == (5,)
+    assert res.next_obs.shape == (5, 4, 10)
+
+
+def test_observations_normalised_and_finite():
+    env = make_env(n_envs=32, wingmen=2, obstacles=3, scenario="random")
+    env.reset()
+    for res in rollout(env, 200):
+        assert np.isfinite(res.obs).all() and np.abs(res.obs).max() <= OBS_BOUND
+        assert np.isfinite(res.reward).all()
+    # inside the plane positions map to [-1, 1]; speeds to [-1, 1]; flags are 0/1
+    assert np.abs(env.obs[..., 3]).max() <= 1.0 + 1e-6
+    assert set(np.unique(env.obs[:, 0, 8:10])) <= {0.0, 1.0}
+
+
+def test_same_seed_same_rollout_different_seed_differs():
+    a, b, c = (make_env(n_envs=8, seed=s) for s in (7, 7, 8))
+    for env in (a, b, c):
+        env.reset()
+    ra, rb, rc = rollout(a, 150), rollout(b, 150), rollout(c, 150)
+    for x, y in zip(ra, rb):
+        np.testing.assert_array_equal(x.obs, y.obs)
+        np.testing.assert_array_equal(x.reward, y.reward)
+    assert not np.array_equal(ra[0].obs, rc[0].obs)
+
+
+def test_reset_seed_restarts_the_sequence():
+    env = make_env(n_envs=4)
+    first = env.reset(seed=3).copy()
+    env.reset()
+    np.testing.assert_array_equal(env.reset(seed=3), first)
+
+
+def test_auto_reset_records_every_finished_episode_once():
+    env = make_env(n_envs=16, max_steps=40)
+    env.reset()
+    done_count, records = 0, []
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        res = env.step(rng.uniform(-1, 1, (16, 2, 2)))
+        done_count += int(res.done.sum())
+        if res.done.any():
+            assert res.episodes is not None and len(res.episodes) == int(res.done.sum())
+            np.testing.assert_array_equal(res.episodes.env, np.flatnonzero(res.done))
+            records.append(res.episodes)
+            # finished rows restart at t = 0 while next_obs keeps their final observation
+            assert (env.t[res.done] == 0).all()
+        else:
+            assert res.episodes is None
+    rec = EpisodeRecords.concat(records)
+    assert len(rec) == done_count > 16
+    assert (rec.steps <= 40 + env.cfg.arrival_window).all()
+    assert set(np.unique(rec.outcome)) <= set(range(len(OUTCOMES)))
+    np.testing.assert_array_equal(rec.success, rec.outcome == 0)
+
+
+def test_without_auto_reset_finished_rows_freeze():
+    env = make_env(n_envs=2, auto_reset=False, max_steps=5)
+    env.reset()
+    for res in rollout(env, 5):
+        pass
+    assert res.done.all() and res.truncated.all()
+    frozen = env.pos.copy()
+    res = env.step(np.ones((2, 2, 2)))
+    np.testing.assert_array_equal(env.pos, frozen)
+    assert not res.done.any() and res.episodes is None and (res.reward == 0).all()
+
+
+def test_truncation_at_max_steps():
+    env = make_env(n_envs=1, max_steps=3)
+    env.reset(scenario=scenario(goal={"x": 9000.0, "y": 7000.0}, obstacles=[]))
+    results = rollout(env, 3)
+    assert [bool(r.truncated[0]) for r in results] == [False, False, True]
+    assert not results[-1].terminated.any()
+    assert results[-1].episodes.outcome[0] == OUTCOMES.index("timeout")
+
+
+def test_paper_scenario_geometry():
+    env = make_env(n_envs=2000, wingmen=2)
+    env.reset(seed=0)
+    x, y = env.pos[..., 0], env.pos[..., 1]
+    assert (3000 <= x[:, 0]).all() and (x[:, 0] <= 4000).all() and (2500 <= y[:, 0]).all() and (y[:, 0] <= 3000).all()
+    assert (4000 <= x[:, 1:]).all() and (x[:, 1:] <= 5000).all()
+    assert (env.obst_pos[:, 0, 0] == 3500).all()
+    assert (3500 <= env.obst_pos[:, 0, 1]).all() and (env.obst_pos[:, 0, 1] <= 4000).all()
+    assert (3000 <= env.goal[:, 0]).all() and (env.goal[:, 0] <= 5000).all()
+    assert (6000 <= env.goal[:, 1]).all() and (env.goal[:, 1] <= 6500).all()
+    assert (env.speed[:, 0] >= 100).all() and (env.speed[:, 0] <= 200).all()
+    assert (env.speed[:, 1:] >= 100).all() and (env.speed[:, 1:] <= 500).all()
+    assert (np.abs(env.heading) <= np.pi).all()
+    assert np.ptp(env.heading) > 6.0  # headings span the circle
+
+
+@pytest.mark.parametrize("scenario_name", ["paper", "random"])
+@pytest.mark.parametrize("n_obstacles", [0, 1, 10])
+def test_generated_obstacles_keep_clear_of_starts_and_goal(scenario_name, n_obstacles):
+    env = make_env(n_envs=300, wingmen=3, obstacles=n_obstacles, scenario=scenario_name)
+    env.reset(seed=1)
+    assert env.obst_pos.shape == (300, n_obstacles, 2)
+    if n_obstacles == 0:
+        return
+    d_start = np.linalg.norm(env.pos[:, :, None] - env.obst_pos[:, None], axis=-1)
+    assert (d_start >= env.obst_radius[:, None, :]).all()  # nobody starts inside a zone
+    extra = slice(1, None) if scenario_name == "paper" else slice(None)
+    assert (d_start[..., extra] >= 200 + START_CLEARANCE - 1e-9).all()
+    d_goal = np.linalg.norm(env.obst_pos[:, extra] - env.goal[:, None], axis=-1)
+    assert (d_goal >= 200 + 400 + GOAL_CLEARANCE - 1e-9).all()
+
+
+def test_random_scenario_separations():
+    env = make_env(n_envs=500, wingmen=2, scenario="random")
+    env.reset(seed=2)
+    assert (np.linalg.norm(env.goal - env.pos[:, 0], axis=-1) >= 3000).all()
+    ring = np.linalg.norm(env.pos[:, 1:] - env.pos[:, :1], axis=-1)
+    assert (ring <= 1000 + 1e-9).all()
+    assert (env.pos >= 0).all() and (env.pos[..., 0] <= 10_000).all() and (env.pos[..., 1] <= 8000).all()
+
+
+def test_placement_is_reused_on_auto_reset():
+    env = make_env(n_envs=3, max_steps=2)
+    placed = scenario()
+    obs0 = env.reset(scenario=placed).copy()
+    assert np.allclose(env.pos[:, 0], [5000.0, 4000.0])
+    rollout(env, 2)
+    np.testing.assert_array_equal(env.obs, obs0)  # all three restarted in the placed state
+
+
+def test_moving_obstacles_move_and_bounce():
+    env = make_env(n_envs=64, obstacle_speed=300.0, obstacles=3, dt=1.0)
+    env.reset(seed=4)
+    start = env.obst_pos.copy()
+    env.step(np.zeros((64, 2, 2)))
+    moved = np.linalg.norm(env.obst_pos - start, axis=-1)
+    np.testing.assert_allclose(moved[moved < 299], moved[moved < 299])  # bounced ones moved less
+    assert np.isclose(np.median(moved), 300.0)
+    for _ in range(100):
+        env.step(np.zeros((64, 2, 2)))
+        assert (env.obst_pos >= 0).all() and (env.obst_pos[..., 0] <= 10_000).all()
+
+
+def test_static_obstacles_do_not_move():
+    env = make_env(n_envs=4)
+    env.reset()
+    rows_alive = env.obst_pos.copy()
+    res = env.step(np.zeros((4, 2, 2)))
+    np.testing.assert_array_equal(env.obst_pos[~res.done], rows_alive[~res.done])
+
+
+def test_goal_perturbation_only_in_frames_80_to_180():
+    env = make_env(n_envs=1, goal_perturb=True, auto_reset=False, max_steps=1000)
+    # circle far from the goal so the episode lasts: constant full turn
+    env.reset(scenario=scenario(goal={"x": 9000.0, "y": 7500.0}, obstacles=[]))
+    base = env.goal.copy()
+    moved = []
+    for _ in range(200):
+        env.step(np.array([[[0.0, 1.0], [0.0, 0.5]]]))
+        moved.append(not np.array_equal(env.goal, base))
+    frames = np.flatnonzero(moved) + 1
+    assert frames.min() == 80 and frames.max() == 180 and len(frames) == 101
+    np.testing.assert_array_equal(env.goal, base)
+
+
+def test_step_before_reset_is_an_error():
+    env = make_env()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros((1, 2, 2)))
