@@ -139,9 +139,10 @@ class SwarmEnv:
 
     # ------------------------------------------------------------------ observation
 
-    def _observe(self, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-        rel = self.pos[rows][:, :, None, :] - self.obst_pos[rows][:, None, :, :]
-        return observe(self, rows, norm2(rel))
+    def _observe(self, rows: np.ndarray | slice = slice(None), obst_dist: np.ndarray | None = None) -> np.ndarray:
+        if obst_dist is None:
+            obst_dist = norm2(self.pos[rows][:, :, None, :] - self.obst_pos[rows][:, None, :, :])
+        return observe(self, rows, obst_dist)
 
     def state(self) -> np.ndarray:
         """Global state for the centralised critics: (n_envs, 10 n_uavs) float32, the concatenated obs."""
@@ -272,7 +273,7 @@ class SwarmEnv:
         done = ended | truncated
         self.done |= done
         terminated = (ended[:, None] | lost_now) & valid
-        next_obs = self._observe()
+        next_obs = self._observe(obst_dist=obst_dist)
         obs, episodes = next_obs, None
         if done.any():
             idx = np.flatnonzero(done)

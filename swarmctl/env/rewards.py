@@ -117,7 +117,7 @@ def masac_ca_terms(c: StepContext, rc: RewardConfig, window: int) -> np.ndarray:
     # Eq. (9): C3 exp(-d_i^2 / 2 sigma^2) while the leader's of = 0 and win = 0.
     gauss = np.exp(-(c.slot_dist**2) / (2.0 * rc.formation_sigma**2))
     gauss = np.where(c.active[:, 1:] & ~c.hit[:, 1:], gauss, 0.0)
-    formation_on = (~c.leader_of & ~leader_win)[:, None]
+    formation_on = (~c.leader_of & ~leader_win & ~c.hit[:, 0])[:, None]  # leader neither crashed nor arrived
     terms[:, 0, FOLLOW] = np.where(formation_on[:, 0], rc.leader.formation_coef * gauss.sum(axis=1), 0.0)
     terms[:, 1:, FOLLOW] = np.where(formation_on, rc.wingman.formation_coef * gauss, 0.0)
     # Eq. (10): -C4 N_S while the displacement stays below N_max.

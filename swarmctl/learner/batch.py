@@ -1,0 +1,77 @@
+"""Role views of replay samples: what each role's SAC update sees, as stacked tensors.
+
+Role 0 is the leader; role 1 the (shared) wingman networks. For the wingman role each row
+picks one valid wingman k, and the global state is put in ego order
+(leader, wingman k, the other wingmen), so one set of wingman networks serves any wingman.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from swarmctl.learner.replay import ReplaySample
+
+N_ROLES = 2
+
+
+class RoleBatch(NamedTuple):
+    """Per-role tensors, R = 2 roles, B rows, N UAVs; float32.
+
+    state, next_state (R, B, 10 N) global states (ego order for wingmen); obs, next_obs
+    (R, B, 10) the role's own observations; action (R, B, 2) own actions; all_action (R, B, 2 N)
+    every UAV's action in the same order as the state; reward (R, B); done (R, B) 1 where the
+    episode ended for that UAV (not by the time limit); weight (R, B) 1 for valid rows, else 0.
+    """
+
+    state: torch.Tensor
+    obs: torch.Tensor
+    action: torch.Tensor
+    all_action: torch.Tensor
+    reward: torch.Tensor
+    next_state: torch.Tensor
+    next_obs: torch.Tensor
+    done: torch.Tensor
+    weight: torch.Tensor
+
+
+def ego_order(k: np.ndarray, n_uavs: int) -> np.ndarray:
+    """(B, N) UAV index order putting the leader first and wingman k[b] second."""
+    b = k.shape[0]
+    key = np.broadcast_to(np.arange(n_uavs) + 2, (b, n_uavs)).copy()
+    key[:, 0] = 0
+    key[np.arange(b), k] = 1
+    return np.argsort(key, axis=1, kind="stable")
+
+
+def role_batch(sample: ReplaySample, rng: np.random.Generator) -> RoleBatch:
+    """Stack the leader's and one random valid wingman's view of each sampled transition."""
+    bsz, n_uavs = sample.reward.shape
+    valid_w = sample.valid[:, 1:]
+    # choose a wingman per row, uniformly among the valid ones (any if none is valid)
+    scores = rng.random(valid_w.shape) + valid_w
+    k = 1 + np.argmax(scores, axis=1)
+    rows = np.arange(bsz)
+    order = ego_order(k, n_uavs)
+    take = lambda a: np.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)  # noqa: E731
+
+    def stack(leader: np.ndarray, wing: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.stack([leader, wing]).astype(np.float32, copy=False))
+
+    state = stack(sample.obs.reshape(bsz, -1), take(sample.obs).reshape(bsz, -1))
+    next_state = stack(sample.next_obs.reshape(bsz, -1), take(sample.next_obs).reshape(bsz, -1))
+    all_action = stack(sample.action.reshape(bsz, -1), take(sample.action).reshape(bsz, -1))
+    done_rows = sample.terminated  # the env never marks a time-limit truncation as terminated
+    return RoleBatch(
+        state=state,
+        obs=stack(sample.obs[:, 0], sample.obs[rows, k]),
+        action=stack(sample.action[:, 0], sample.action[rows, k]),
+        all_action=all_action,
+        reward=stack(sample.reward[:, 0], sample.reward[rows, k]),
+        next_state=next_state,
+        next_obs=stack(sample.next_obs[:, 0], sample.next_obs[rows, k]),
+        done=stack(done_rows[:, 0], done_rows[rows, k]),
+        weight=stack(sample.valid[:, 0], sample.valid[rows, k]),
+    )

@@ -1,0 +1,84 @@
+"""Stacked networks: E independent MLPs evaluated as one batched matmul chain.
+
+Every role's networks (leader, wingman) and each twin critic are one member of a stack, so
+an update runs all of them with `torch.baddbmm`, no Python loop over agents. A stack's
+parameters are plain tensors shaped (E, in, out) and (E, 1, out); because Adam is
+element-wise, one optimiser over a stack is exactly one optimiser per member.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+class StackedMLP(nn.Module):
+    """E MLPs with ReLU hidden layers: x (E, B, in) -> (E, B, out).
+
+    Weights ~ N(0, init_std) (Table 1), biases 0.
+    """
+
+    def __init__(self, members: int, sizes: tuple[int, ...], *, init_std: float, generator: torch.Generator | None = None):
+        super().__init__()
+        self.members = members
+        self.sizes = tuple(sizes)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+            w = torch.empty(members, fan_in, fan_out)
+            w.normal_(0.0, init_std, generator=generator)
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(torch.zeros(members, 1, fan_out)))
+
+    def forward(self, x: torch.Tensor, params: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """x (E, B, in) -> (E, B, out). `params` (weights then biases) overrides the module's own,
+        e.g. detached copies so that a loss does not reach these parameters."""
+        n = len(self.weights)
+        ws = params[:n] if params is not None else list(self.weights)
+        bs = params[n:] if params is not None else list(self.biases)
+        for i, (w, b) in enumerate(zip(ws, bs)):
+            x = torch.baddbmm(b, x, w)
+            if i < n - 1:
+                x = torch.relu(x)
+        return x
+
+    def detached(self) -> list[torch.Tensor]:
+        """The parameters as detached tensors, in the order `forward(params=...)` expects."""
+        return [p.detach() for p in list(self.weights) + list(self.biases)]
+
+    def select(self, members: list[int]) -> "StackedMLP":
+        """A new stack holding copies of the given members (used to export one role)."""
+        out = StackedMLP(len(members), self.sizes, init_std=1.0)
+        with torch.no_grad():
+            for dst, src in zip(list(out.weights) + list(out.biases), list(self.weights) + list(self.biases)):
+                dst.copy_(src[members])
+        return out
+
+
+def squashed_gaussian(mean: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """tanh-squashed Gaussian sample and its log-density.
+
+    mean, log_std (..., A); noise (..., A) standard normal, or None for the deterministic
+    action tanh(mean). Returns action (..., A) in (-1, 1) and log pi (...) in nats, with the
+    tanh change of variables log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)).
+    """
+    if noise is None:
+        u = mean
+    else:
+        u = mean + noise * log_std.exp()
+    action = torch.tanh(u)
+    if noise is None:
+        return action, torch.zeros(mean.shape[:-1], dtype=mean.dtype)
+    log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2.0 * math.pi)).sum(-1)
+    log_prob = log_prob - (2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
+    return action, log_prob
+
+
+def actor_head(out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Split an actor stack's output (..., 2A) into mean (..., A) and clamped log_std (..., A)."""
+    mean, log_std = out.chunk(2, dim=-1)
+    return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)

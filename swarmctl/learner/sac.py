@@ -1,0 +1,178 @@
+"""MASAC-CA's learner: one SAC per role (leader, shared wingman), stacked and updated together.
+
+Section 4.2 and Algorithm 1 of the paper: per role twin Q critics Q0, Q1 on the global state
+and the role's own action (10 N + 2 inputs), a V critic and a target V on the global state,
+a tanh-squashed Gaussian actor on the role's 10-dim observation, automatic entropy tuning.
+Every role's networks live in one `StackedMLP`, so an update has no loop over agents.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from swarmctl.config import SacConfig
+from swarmctl.env.observations import OBS_DIM
+from swarmctl.learner.batch import N_ROLES, RoleBatch
+from swarmctl.learner.nets import StackedMLP, actor_head, squashed_gaussian
+
+ACT_DIM = 2
+
+
+@dataclass(frozen=True)
+class SacStats:
+    """One update's statistics, per role (index 0 leader, 1 wingman)."""
+
+    qf_loss: np.ndarray  # (R,) Eq. (17), both twins summed
+    vf_loss: np.ndarray  # (R,) Eq. (18)
+    actor_loss: np.ndarray  # (R,) Eq. (20)
+    alpha_loss: np.ndarray  # (R,)
+    alpha: np.ndarray  # (R,) entropy coefficient after the update
+    entropy: np.ndarray  # (R,) -E[log pi] of the sampled actions, nats
+    q_mean: np.ndarray  # (R,) mean Q0 of the replayed actions
+
+
+def _masked_mean(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Per-role weighted mean over the batch: x, w (R, B) -> (R,)."""
+    return (x * w).sum(1) / w.sum(1).clamp_min(1.0)
+
+
+class SacLearner:
+    """Stacked SAC for the two roles of an N-UAV swarm (N = n_uavs at training time).
+
+    Keyword-only: n_uavs (N), cfg (SacConfig), seed (initialises the networks and the
+    sampling noise, on a private torch Generator).
+    """
+
+    def __init__(self, *, n_uavs: int, cfg: SacConfig, seed: int = 0):
+        self.cfg, self.n_uavs = cfg, n_uavs
+        self.gen = torch.Generator().manual_seed(seed)
+        hidden = tuple(cfg.hidden)
+        state_dim = OBS_DIM * n_uavs
+        self.actor = StackedMLP(N_ROLES, (OBS_DIM, *hidden, 2 * ACT_DIM), init_std=cfg.init_std, generator=self.gen)
+        # members 2r and 2r + 1 are role r's Q0 and Q1
+        self.qf = StackedMLP(2 * N_ROLES, (state_dim + ACT_DIM, *hidden, 1), init_std=cfg.init_std, generator=self.gen)
+        self.vf = StackedMLP(N_ROLES, (state_dim, *hidden, 1), init_std=cfg.init_std, generator=self.gen)
+        self.vf_target = StackedMLP(N_ROLES, (state_dim, *hidden, 1), init_std=cfg.init_std)
+        self.vf_target.load_state_dict(self.vf.state_dict())
+        self.vf_target.requires_grad_(False)
+        self.log_alpha = torch.full((N_ROLES,), math.log(cfg.initial_alpha), requires_grad=True)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.qf_opt = torch.optim.Adam(self.qf.parameters(), lr=cfg.critic_lr)
+        self.vf_opt = torch.optim.Adam(self.vf.parameters(), lr=cfg.critic_lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        self.updates = 0
+
+    # ------------------------------------------------------------------ acting
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, *, deterministic: bool = False) -> np.ndarray:
+        """Actions (n, N', 2) in [-1, 1] for observations (n, N', 10); any number of wingmen N' - 1.
+
+        Column 0 of the UAV axis uses the leader actor, the rest the wingman actor.
+        """
+        n, n_uavs, _ = obs.shape
+        x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)).reshape(1, n * n_uavs, OBS_DIM)
+        mean, log_std = actor_head(self.actor(x.expand(N_ROLES, -1, -1)))
+        noise = None if deterministic else torch.randn(mean.shape, generator=self.gen)
+        action, _ = squashed_gaussian(mean, log_std, noise)  # (R, n N', 2)
+        action = action.reshape(N_ROLES, n, n_uavs, ACT_DIM)
+        out = action[1].clone()
+        out[:, 0] = action[0, :, 0]
+        return out.numpy()
+
+    # ------------------------------------------------------------------ update
+
+    def _q(self, state: torch.Tensor, action: torch.Tensor, params=None) -> torch.Tensor:
+        """Q0 and Q1 of each role: state (R, B, 10N), action (R, B, 2) -> (R, 2, B)."""
+        x = torch.cat([state, action], dim=-1).repeat_interleave(2, dim=0)  # (2R, B, 10N + 2)
+        return self.qf(x, params).reshape(N_ROLES, 2, -1)
+
+    def update(self, b: RoleBatch) -> SacStats:
+        """One gradient step of every role's critics, value net, actor and alpha (Algorithm 1, 13-31)."""
+        cfg, w = self.cfg, b.weight
+        alpha = self.log_alpha.exp().detach()  # (R,)
+
+        # Eq. (17): U_q = r + gamma V_target(S'); L = E[(Q_i(S, A) - U_q)^2], i = 0, 1
+        with torch.no_grad():
+            v_next = self.vf_target(b.next_state).squeeze(-1)  # (R, B)
+            u_q = b.reward + cfg.gamma * (1.0 - b.done) * v_next
+        q = self._q(b.state, b.action)  # (R, 2, B)
+        qf_loss = _masked_mean(((q - u_q[:, None]) ** 2).sum(1), w)  # (R,)
+        self.qf_opt.zero_grad(set_to_none=True)
+        qf_loss.sum().backward()
+        self.qf_opt.step()
+
+        # Fresh actions A ~ pi(.|s) with log pi, reparameterised (Eq. 18 and 20 use the same draw).
+        mean, log_std = actor_head(self.actor(b.obs))
+        noise = torch.randn(mean.shape, generator=self.gen)
+        pi_action, log_pi = squashed_gaussian(mean, log_std, noise)  # (R, B, 2), (R, B)
+        q_pi = self._q(b.state, pi_action, self.qf.detached())  # critics frozen for the actor's loss
+
+        # Eq. (18): U_v = E[min_i Q_i(S, A) - alpha log pi(A|S)]; L = E[(V(S) - U_v)^2]
+        u_v = (torch.min(q_pi[:, 0], q_pi[:, 1]) - alpha[:, None] * log_pi).detach()
+        v = self.vf(b.state).squeeze(-1)
+        vf_loss = _masked_mean((v - u_v) ** 2, w)
+        self.vf_opt.zero_grad(set_to_none=True)
+        vf_loss.sum().backward()
+        self.vf_opt.step()
+
+        # Eq. (20): L_pi = E[alpha log pi(A|S) - Q0(S, A)]
+        actor_loss = _masked_mean(alpha[:, None] * log_pi - q_pi[:, 0], w)
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.sum().backward()
+        self.actor_opt.step()
+
+        # Automatic entropy: L_alpha = E[-log alpha (log pi + H_target)]
+        alpha_loss = _masked_mean(-self.log_alpha[:, None] * (log_pi.detach() + cfg.target_entropy), w)
+        self.alpha_opt.zero_grad(set_to_none=True)
+        alpha_loss.sum().backward()
+        self.alpha_opt.step()
+
+        # Eq. (19): soft update of the target V, w_bar <- (1 - tau) w_bar + tau w
+        with torch.no_grad():
+            for target, source in zip(self.vf_target.parameters(), self.vf.parameters()):
+                target.lerp_(source, cfg.tau)
+
+        self.updates += 1
+        with torch.no_grad():
+            stats = torch.stack(
+                [qf_loss, vf_loss, actor_loss, alpha_loss, self.log_alpha.exp(), -_masked_mean(log_pi, w), _masked_mean(q[:, 0], w)]
+            ).numpy()
+        return SacStats(*stats)
+
+    # ------------------------------------------------------------------ state
+
+    def state_dict(self) -> dict[str, torch.Tensor | dict]:
+        """Everything needed to continue training identically (networks, optimisers, alpha, RNG)."""
+        return {
+            "actor": self.actor.state_dict(),
+            "qf": self.qf.state_dict(),
+            "vf": self.vf.state_dict(),
+            "vf_target": self.vf_target.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "qf_opt": self.qf_opt.state_dict(),
+            "vf_opt": self.vf_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+            "gen": self.gen.get_state(),
+            "updates": torch.tensor(self.updates),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore `state_dict()` output (strict: shapes must match)."""
+        self.actor.load_state_dict(state["actor"])
+        self.qf.load_state_dict(state["qf"])
+        self.vf.load_state_dict(state["vf"])
+        self.vf_target.load_state_dict(state["vf_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.qf_opt.load_state_dict(state["qf_opt"])
+        self.vf_opt.load_state_dict(state["vf_opt"])
+        self.alpha_opt.load_state_dict(state["alpha_opt"])
+        self.gen.set_state(state["gen"])
+        self.updates = int(state["updates"])

@@ -1,0 +1,23 @@
+"""The benchmark scripts run and print their JSON contract (their figures are not asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_env_benchmark_quick_prints_json_contract():
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "env.py"), "--json", "--quick"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["uav_steps_per_s_1024"] > 0 and out["speedup_vs_loop_1024"] > 0
+    combos = {(r["n_envs"], r["wingmen"], r["obstacles"]) for r in out["results"]}
+    assert combos == {(n, w, o) for n in (1, 64, 1024) for w in (1, 4) for o in (1, 10)}
+    assert out["memory"]["linear"] is True
