@@ -60,10 +60,10 @@ class SacLearner:
         self.vf_target.load_state_dict(self.vf.state_dict())
         self.vf_target.requires_grad_(False)
         self.log_alpha = torch.full((N_ROLES,), math.log(cfg.initial_alpha), requires_grad=True)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.qf_opt = torch.optim.Adam(self.qf.parameters(), lr=cfg.critic_lr)
-        self.vf_opt = torch.optim.Adam(self.vf.parameters(), lr=cfg.critic_lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
+        self.qf_opt = torch.optim.Adam(self.qf.parameters(), lr=cfg.critic_lr, fused=True)
+        self.vf_opt = torch.optim.Adam(self.vf.parameters(), lr=cfg.critic_lr, fused=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, fused=True)
         self.updates = 0
 
     # ------------------------------------------------------------------ acting
