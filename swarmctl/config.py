@@ -88,7 +88,7 @@ class EnvConfig:
     obstacle_speed: float = 0.0  # m/s; > 0 makes obstacles move (dynamic obstacle)
     goal_radius: float = 400.0  # D1 (40 px)
     max_steps: int = 1000  # leader timeout (steps)
-    arrival_window: int = 10  # T_max: wingmen must arrive within this many steps of the leader
+    arrival_window: float = 10.0  # T_max (s): wingmen must arrive within this time of the leader
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac"
     goal_perturb: bool = False  # robustness test of Section 5.3.3
@@ -108,7 +108,7 @@ class EnvConfig:
         _check(self.wingmen >= 1, "wingmen", f"must be >= 1, got {self.wingmen}")
         _check(self.obstacles >= 0, "obstacles", f"must be >= 0, got {self.obstacles}")
         _check(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
-        _check(self.arrival_window >= 1, "arrival_window", f"must be >= 1, got {self.arrival_window}")
+        _check(self.arrival_window > 0, "arrival_window", f"must be > 0, got {self.arrival_window}")
         _check(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}, got {self.scenario!r}")
         _check(self.reward in REWARDS, "reward", f"must be one of {REWARDS}, got {self.reward!r}")
         _check(

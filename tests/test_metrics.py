@@ -90,3 +90,28 @@ def test_collisions_are_counted_per_uav():
     assert OUTCOMES[rec.outcome[0]] == "leader_collision"
     assert rec.collisions[0] == 2 and rec.wingmen_lost[0] == 1 and rec.steps[0] == 2
     assert rec.fkr[0] == 0.0
+
+
+@pytest.mark.parametrize(
+    "wingman_x, window, outcome, gap",
+    [(4100.0, 10.0, "success", 6.0), (3300.0, 10.0, "wingmen_late", None), (4100.0, 1.0, "wingmen_late", None)],
+)
+def test_arrival_window_is_a_time(wingman_x, window, outcome, gap):
+    # dt = 0.1 s: the leader enters the goal circle at step 174; a wingman 900 m behind at the
+    # same speed arrives 6 s (60 steps) later -- inside T_max = 10 s, outside a 1 s window.
+    env = make_env(dt=0.1, arrival_window=window)
+    env.reset(
+        scenario={
+            "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+            "wingmen": [{"x": wingman_x, "y": 4000.0, "heading": 0.0, "speed": 150.0}],
+            "goal": {"x": 8000.0, "y": 4000.0},
+            "obstacles": [],
+        }
+    )
+    rec, _ = run_episode(env, np.zeros((1, 2, 2)))
+    assert OUTCOMES[rec.outcome[0]] == outcome
+    if gap is None:
+        assert np.isnan(rec.arrival_gap[0]) or rec.arrival_gap[0] >= window
+        assert rec.steps[0] == 174 + round(window / 0.1)  # the window closes T_max after the leader
+    else:
+        assert rec.arrival_gap[0] == pytest.approx(gap) and rec.steps[0] == 234

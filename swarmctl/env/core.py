@@ -80,6 +80,8 @@ class SwarmEnv:
         self.weights = np.array([rc.leader.weights.vector()] + [rc.wingman.weights.vector()] * env.wingmen)
         alpha = np.arange(env.wingmen) * 2.0 * math.pi / self.n_uavs  # alpha_i = (i - 1) 2 pi / N
         self.slot_offset = rc.formation_distance * np.stack([np.cos(alpha), np.sin(alpha)], axis=-1)
+        # T_max is a time (Table 2: 10 s): 10 steps at the training dt = 1 s, 100 at dt = 0.1 s.
+        self.window_steps = env.arrival_window / env.dt - 1e-9
         self._placement: Layout | None = None
         self.obs: np.ndarray | None = None
 
@@ -222,13 +224,13 @@ class SwarmEnv:
         leader_fail = lost_now[:, 0]
         leader_arr = arrived[:, 0]
         pending = (alive[:, 1:] & ~arrived[:, 1:]).any(axis=1)
-        window_over = leader_arr & (t_next - arrive_step[:, 0] >= cfg.arrival_window)
+        window_over = leader_arr & (t_next - arrive_step[:, 0] >= self.window_steps)
         all_in = leader_arr & ~pending
         gaps = np.abs(arrive_step[:, 1:] - arrive_step[:, :1])
-        success = all_in & alive[:, 1:].all(axis=1) & (gaps < cfg.arrival_window).all(axis=1)
+        success = all_in & alive[:, 1:].all(axis=1) & (gaps < self.window_steps).all(axis=1)
         live = ~self.done
         ended = (leader_fail | all_in | window_over) & live
-        truncated = ~ended & live & (((t_next >= cfg.max_steps) & ~leader_arr) | (t_next >= cfg.max_steps + cfg.arrival_window))
+        truncated = ~ended & live & (((t_next >= cfg.max_steps) & ~leader_arr) | (t_next >= cfg.max_steps + self.window_steps))
         success &= ended
 
         # Stagnation counter N_S (Eq. 10): threshold N_max per 1 s of flight.
@@ -253,9 +255,9 @@ class SwarmEnv:
             edge_dist=edge_dist, slot_dist=slot_dist, leader_dist=leader_dist, stagnation=stagn,
             stagnating=stagnating, leader_of=leader_of, t=t_next, active=active, hit=hit,
             arrived_now=arrived_now, arrived=arrived, arrive_step=arrive_step, success=success,
-            leader_only=ended & leader_arr & ~success, ended=ended, tgo=tgo,
+            leader_only=ended & leader_arr & ~success, ended=ended, tgo=tgo, dt=dt, window_steps=self.window_steps,
         )
-        terms = self._reward_fn(ctx, rc, cfg.arrival_window)
+        terms = self._reward_fn(ctx, rc)
         reward = np.einsum("nut,ut->nu", terms, self.weights)
 
         in_formation = live & (alive[:, 1:] & (slot_dist <= rc.formation_sigma)).all(axis=1)
@@ -282,7 +284,9 @@ class SwarmEnv:
                 [M.SUCCESS, M.LEADER_COLLISION, M.LEADER_OUT, M.TIMEOUT],
                 M.WINGMEN_LATE,
             )
-            episodes = self.stats.records(idx, outcome=outcome, steps=self.t[idx], arrived=arrived[idx], alive=alive[idx])
+            episodes = self.stats.records(
+                idx, outcome=outcome, steps=self.t[idx], arrived=arrived[idx], alive=alive[idx], arrive_step=arrive_step[idx], dt=dt
+            )
             if self.auto_reset:
                 self._reset_rows(idx)
                 obs = next_obs.copy()

@@ -26,7 +26,8 @@ class EpisodeRecords(NamedTuple):
     steps (k,) = J_T; fkr (k,) slot-based FKR; fkr_leader_distance (k,) FKR as the original
     counted it; path_length (k,) J_S in m, energy (k,) J_C in normalised action units and
     abruptness (k,) J_A in steps, each the mean over the swarm's UAVs; collisions (k,) J_CN
-    UAVs that hit a zone; wingmen_arrived, wingmen_lost (k,); return_leader (k,),
+    UAVs that hit a zone; arrival_gap (k,) s, the largest abs(t_f,i - t_lead) when every UAV
+    arrived, else NaN; wingmen_arrived, wingmen_lost (k,); return_leader (k,),
     return_wingmen (k,) mean over wingmen; terms_leader, terms_wingmen (k, len(TERMS))
     unweighted per-term sums (wingmen: mean over wingmen).
     """
@@ -41,6 +42,7 @@ class EpisodeRecords(NamedTuple):
     energy: np.ndarray
     abruptness: np.ndarray
     collisions: np.ndarray
+    arrival_gap: np.ndarray
     wingmen_arrived: np.ndarray
     wingmen_lost: np.ndarray
     return_leader: np.ndarray
@@ -103,10 +105,14 @@ class EpisodeAccumulator:
         steps: np.ndarray,
         arrived: np.ndarray,
         alive: np.ndarray,
+        arrive_step: np.ndarray,
+        dt: float,
     ) -> EpisodeRecords:
-        """Records of the sub-environments `idx` (k,), with their outcome (k,), steps (k,) and
-        final arrived/alive masks (k, N)."""
+        """Records of the sub-environments `idx` (k,), with their outcome (k,), steps (k,),
+        final arrived/alive masks (k, N), arrival steps (k, N) (-1 if none) and the step dt (s)."""
         steps_f = np.maximum(steps, 1).astype(float)
+        everyone = arrived.all(axis=1)
+        gap = np.abs(arrive_step[:, 1:] - arrive_step[:, :1]).max(axis=1) * dt
         return EpisodeRecords(
             env=idx.astype(np.int64),
             outcome=outcome.astype(np.int8),
@@ -118,6 +124,7 @@ class EpisodeAccumulator:
             energy=self.energy[idx].mean(axis=1),
             abruptness=self.abrupt[idx].mean(axis=1),
             collisions=self.collisions[idx].sum(axis=1).astype(np.int64),
+            arrival_gap=np.where(everyone, gap, np.nan),
             wingmen_arrived=arrived[:, 1:].sum(axis=1).astype(np.int64),
             wingmen_lost=(~alive[:, 1:]).sum(axis=1).astype(np.int64),
             return_leader=self.returns[idx, 0].copy(),

@@ -32,6 +32,7 @@ class StepContext:
     arrived_now (n, N), arrived (n, N) after the step, arrive_step (n, N) (-1 if not),
     success (n,), leader_only (n,) case 2 of r_termination, ended (n,) episode terminated.
     tgo (n, N) remaining-time estimate of Eq. (16) in s (0 once arrived).
+    dt the step (s); window_steps T_max in steps (= T_max / dt).
     """
 
     pos: np.ndarray
@@ -57,6 +58,8 @@ class StepContext:
     leader_only: np.ndarray
     ended: np.ndarray
     tgo: np.ndarray
+    dt: float
+    window_steps: float
 
 
 def _per_role(leader: float, wingman: float, n_uavs: int) -> np.ndarray:
@@ -86,21 +89,21 @@ def _obstacle(c: StepContext, rc: RewardConfig) -> np.ndarray:
     return np.where(c.hit, p1, ramp) + 0.0
 
 
-def _reachstep(c: StepContext, rc: RewardConfig, window: int) -> np.ndarray:
-    """Eq. (13): 200 - 20 |t_f,i - t_lead| when the pair (leader, wingman i) completes arrival."""
+def _reachstep(c: StepContext, rc: RewardConfig) -> np.ndarray:
+    """Eq. (13): 200 - 20 |t_f,i - t_lead| (in s) when the pair (leader, wingman i) completes arrival."""
     both_now = c.arrived[:, 1:] & c.arrived[:, :1] & (c.arrived_now[:, 1:] | c.arrived_now[:, :1])
     gap = np.abs(c.arrive_step[:, 1:] - c.arrive_step[:, :1])
-    pair = np.where(both_now & (gap < window), rc.reachstep_max - rc.reachstep_slope * gap, 0.0)
+    pair = np.where(both_now & (gap < c.window_steps), rc.reachstep_max - rc.reachstep_slope * gap * c.dt, 0.0)
     out = np.zeros(c.pos.shape[:2])
     out[:, 0] = pair.sum(axis=1)
     out[:, 1:] = pair
     return out
 
 
-def masac_ca_terms(c: StepContext, rc: RewardConfig, window: int) -> np.ndarray:
+def masac_ca_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     """The MASAC-CA terms of Section 3.3, (n_envs, n_uavs, len(TERMS)), unweighted.
 
-    `window` is T_max in steps. Per-step terms apply to UAVs flying at the start of the step;
+    Per-step terms apply to UAVs flying at the start of the step;
     the event terms (reachstep, termination) also reach UAVs holding at the goal.
     """
     n, n_uavs = c.pos.shape[:2]
@@ -132,7 +135,7 @@ def masac_ca_terms(c: StepContext, rc: RewardConfig, window: int) -> np.ndarray:
     h &= flying_after[:, 1:] & flying_after[:, :1]
     terms[:, 0, SPEED] = h.sum(axis=1)
     terms[:, 1:, SPEED] = h
-    terms[..., REACHSTEP] = _reachstep(c, rc, window)
+    terms[..., REACHSTEP] = _reachstep(c, rc)
     # r_termination (leader): P2 - t on success, P3 - t if only the leader arrived.
     t = c.t.astype(float)
     term = np.where(c.success, rc.formation_reward - t, np.where(c.leader_only, rc.mission_reward - t, 0.0))
@@ -145,14 +148,13 @@ def masac_ca_terms(c: StepContext, rc: RewardConfig, window: int) -> np.ndarray:
     return terms
 
 
-def masac_terms(c: StepContext, rc: RewardConfig, window: int) -> np.ndarray:
+def masac_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     """The baseline MASAC reward (Fang et al. 2024) in the same term columns, unweighted.
 
     Every UAV: `edge` and `obs` as MASAC-CA; `goal` = P on arrival, else -k d_G (goal-distance
     shaping). Wingmen also: `follow` = a constant reward within 50 px (500 m) of the leader,
     else -k l_i; `speed` = a bonus within that distance when |dv| < C6. No time coordination.
     """
-    del window
     m = rc.masac
     n, n_uavs = c.pos.shape[:2]
     terms = np.zeros((n, n_uavs, len(TERMS)))
