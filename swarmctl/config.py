@@ -34,6 +34,7 @@ TERMS = (
 """Names of the reward terms of Section 3.3, in the column order of `rewards.terms`."""
 
 SCENARIOS = ("paper", "random")
+ALGOS = ("masac-ca", "masac", "maddpg", "random")
 REWARDS = ("masac-ca", "masac")
 
 
@@ -260,13 +261,21 @@ class SacConfig:
 class TrainConfig:
     """The training schedule (Table 1, Algorithm 1)."""
 
+    algo: str = "masac-ca"  # "masac-ca" | "masac" (baseline reward) | "maddpg" | "random"
     episodes: int = 800  # Maxepisode
     replay_capacity: int = 20_000  # replay buffer B
     learning_starts: int = 128  # updates begin once the replay holds M = batch transitions
     updates_per_step: float = 1.0  # update-to-data ratio (Algorithm 1: one per env step)
+    envs: int = 1  # sub-environments stepped together by one rollout (1: the paper's sequential loop)
+    checkpoint_every: int = 50  # episodes between `latest` checkpoints
+    maddpg_noise: float = 0.1  # std of MADDPG's Gaussian exploration noise (normalised actions)
     seed: int = 0
 
     def __post_init__(self) -> None:
+        _check(self.algo in ALGOS, "algo", f"must be one of {ALGOS}, got {self.algo!r}")
+        _check(self.envs >= 1, "envs", f"must be >= 1, got {self.envs}")
+        _check(self.checkpoint_every >= 1, "checkpoint_every", f"must be >= 1, got {self.checkpoint_every}")
+        _non_negative(self, "maddpg_noise")
         _check(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
         _check(self.replay_capacity >= 1, "replay_capacity", f"must be >= 1, got {self.replay_capacity}")
         _check(self.learning_starts >= 1, "learning_starts", f"must be >= 1, got {self.learning_starts}")

@@ -123,6 +123,6 @@ def test_cli_bad_config_is_one_line_exit_2(tmp_path):
 def test_cli_help_lists_only_working_commands():
     result = CliRunner().invoke(app, ["--help"])
     assert result.exit_code == 0
-    assert "config" in result.stdout
-    for later in ("train", "eval", "export"):
+    assert "config" in result.stdout and "train" in result.stdout
+    for later in ("eval", "export"):
         assert later not in result.stdout.split("Commands")[-1]

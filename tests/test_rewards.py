@@ -757,3 +757,26 @@ def test_masac_baseline_terms():
     assert exp[1, T["follow"]] == 1.0 and exp[1, T["speed"]] == 1.0 and exp[2, T["follow"]] < 0.0
     np.testing.assert_allclose(res.terms[0], exp, rtol=REL, atol=1e-12)
     np.testing.assert_allclose(res.reward[0], exp.sum(axis=1), rtol=REL)
+
+
+def test_dtgo_reaches_a_wingman_holding_early():
+    """A wingman that arrives early holds at the goal but keeps paying -C7 |0 - t_go,0|."""
+    from tests.helpers import make_env as _make_env
+
+    env = _make_env()
+    env.reset(
+        scenario={
+            "leader": {"x": 2000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+            "wingmen": [{"x": 7450.0, "y": 4000.0, "heading": 0.0, "speed": 200.0}],
+            "goal": {"x": 8000.0, "y": 4000.0},
+            "obstacles": [],
+        }
+    )
+    first = env.step(np.zeros((1, 2, 2)))
+    assert env.arrived[0, 1] and not env.arrived[0, 0]
+    second = env.step(np.zeros((1, 2, 2)))
+    idx = TERMS.index("dtgo")
+    tgo_leader = (8000.0 - 2300.0) / 150.0  # after step 2 the leader is at x = 2300, heading at the goal
+    assert second.terms[0, 1, idx] == pytest.approx(-100.0 * min(tgo_leader, 10.0))
+    assert second.terms[0, 1, TERMS.index("goal")] == 0.0  # other per-step terms stop while holding
+    assert first.terms[0, 1, TERMS.index("goal")] == 1000.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from swarmctl import __version__
-from swarmctl.cli import config_cmd
+from swarmctl.cli import config_cmd, train_cmd
 
 app = typer.Typer(
     name="swarmctl",
@@ -14,6 +14,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+app.command("train")(train_cmd.train)
 app.command("config")(config_cmd.config)
 
 

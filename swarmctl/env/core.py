@@ -119,6 +119,15 @@ class SwarmEnv:
         self.obs = self._observe()
         return self.obs
 
+    def reset_done(self) -> np.ndarray:
+        """Restart the finished sub-environments (with auto_reset off); returns obs (n_envs, n_uavs, 10)."""
+        idx = np.flatnonzero(self.done)
+        if idx.size:
+            self._reset_rows(idx)
+            self.obs = self.obs.copy()
+            self.obs[idx] = self._observe(idx)
+        return self.obs
+
     def _reset_rows(self, idx: np.ndarray) -> None:
         k = idx.size
         layout = self._placement.repeat(k) if self._placement is not None else GENERATORS[self.cfg.scenario](self.rng, k, self.cfg)
@@ -253,7 +262,7 @@ class SwarmEnv:
             pos=pos, vel=speed[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1), speed=speed,
             dist_goal=dist_goal, heading_error=heading_error, obst_dist=obst_dist, obst_radius=self.obst_radius,
             edge_dist=edge_dist, slot_dist=slot_dist, leader_dist=leader_dist, stagnation=stagn,
-            stagnating=stagnating, leader_of=leader_of, t=t_next, active=active, hit=hit,
+            stagnating=stagnating, leader_of=leader_of, t=t_next, valid=valid, active=active, hit=hit,
             arrived_now=arrived_now, arrived=arrived, arrive_step=arrive_step, success=success,
             leader_only=ended & leader_arr & ~success, ended=ended, tgo=tgo, dt=dt, window_steps=self.window_steps,
         )

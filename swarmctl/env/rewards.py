@@ -16,7 +16,7 @@ from swarmctl.config import TERMS, RewardConfig
 from swarmctl.env.geometry import norm2
 
 EDGE, OBS, GOAL, FOLLOW, STAGNATION, TIME, SPEED, REACHSTEP, TERMINATION, DTGO = range(len(TERMS))
-_EVENT_TERMS = np.isin(np.arange(len(TERMS)), [REACHSTEP, TERMINATION])  # also paid to UAVs holding at the goal
+_EVENT_TERMS = np.isin(np.arange(len(TERMS)), [REACHSTEP, TERMINATION, DTGO])  # also reach UAVs holding at the goal
 
 
 @dataclass
@@ -28,7 +28,7 @@ class StepContext:
     obst_radius (n, M), edge_dist (n, N, 4) distances to the four plane edges,
     slot_dist (n, K) = |P_k - Q_k|, leader_dist (n, K) = |P_k - L|, stagnation (n, N) = N_S,
     stagnating (n, N) bool, leader_of (n,) bool, t (n,) steps done.
-    Events: active (n, N) flying at step start, hit (n, N) obstacle collision this step,
+    Events: valid (n, N) in the episode at step start (flying or holding), active (n, N) flying at step start, hit (n, N) obstacle collision this step,
     arrived_now (n, N), arrived (n, N) after the step, arrive_step (n, N) (-1 if not),
     success (n,), leader_only (n,) case 2 of r_termination, ended (n,) episode terminated.
     tgo (n, N) remaining-time estimate of Eq. (16) in s (0 once arrived).
@@ -49,6 +49,7 @@ class StepContext:
     stagnating: np.ndarray
     leader_of: np.ndarray
     t: np.ndarray
+    valid: np.ndarray
     active: np.ndarray
     hit: np.ndarray
     arrived_now: np.ndarray
@@ -103,8 +104,8 @@ def _reachstep(c: StepContext, rc: RewardConfig) -> np.ndarray:
 def masac_ca_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     """The MASAC-CA terms of Section 3.3, (n_envs, n_uavs, len(TERMS)), unweighted.
 
-    Per-step terms apply to UAVs flying at the start of the step;
-    the event terms (reachstep, termination) also reach UAVs holding at the goal.
+    Per-step terms apply to UAVs flying at the start of the step; reachstep, termination and
+    dtgo also reach UAVs holding at the goal.
     """
     n, n_uavs = c.pos.shape[:2]
     terms = np.zeros((n, n_uavs, len(TERMS)))
@@ -140,9 +141,11 @@ def masac_ca_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     t = c.t.astype(float)
     term = np.where(c.success, rc.formation_reward - t, np.where(c.leader_only, rc.mission_reward - t, 0.0))
     terms[:, 0, TERMINATION] = np.where(c.ended, term, 0.0)
-    # Eq. (16): -C7 |t_go,k - t_go,0| (clipped to tgo_cap seconds).
+    # Eq. (16): -C7 |t_go,k - t_go,0| (clipped to tgo_cap seconds), t_go = 0 once arrived. It also
+    # reaches a wingman holding at the goal while the leader flies: arriving early is no escape.
     dtgo = np.minimum(np.abs(c.tgo[:, 1:] - c.tgo[:, :1]), rc.tgo_cap)
-    terms[:, 1:, DTGO] = np.where(flying_after[:, 1:], -rc.wingman.tgo_coef * dtgo, 0.0)
+    pending = c.valid[:, 1:] & ~c.hit[:, 1:] & ~(c.arrived[:, 1:] & c.arrived[:, :1])
+    terms[:, 1:, DTGO] = np.where(pending, -rc.wingman.tgo_coef * dtgo, 0.0)
 
     terms *= c.active[..., None] | _EVENT_TERMS
     return terms

@@ -1,0 +1,133 @@
+"""`runs/<name>/run.h5`: the resolved config, per-episode records, learner statistics, the replay.
+
+Layout (docs/run-format.md): root attributes `format`, `swarmctl_version`, `algo`,
+`config_toml`, `created`; group `episodes/` with one 1-D (or 2-D) dataset per field of
+`EpisodeRecords` plus `episode`, `wall_time`, `env_steps`, `updates`; group `learner/` with
+per-episode means of the update statistics; group `replay/` (see `Replay.attach`); group
+`counters` attributes. Every append is followed by a flush, so a killed writer leaves a
+readable file.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import h5py
+import numpy as np
+
+from swarmctl import __version__
+from swarmctl.errors import SwarmctlError
+
+FORMAT = "swarmctl-run-1"
+
+
+def _append(group: h5py.Group, name: str, values: np.ndarray) -> None:
+    values = np.asarray(values)
+    if name not in group:
+        group.create_dataset(name, shape=(0,) + values.shape[1:], maxshape=(None,) + values.shape[1:], dtype=values.dtype, chunks=True)
+    ds = group[name]
+    n = ds.shape[0]
+    ds.resize(n + len(values), axis=0)
+    ds[n:] = values
+
+
+class RunFile:
+    """An open run.h5 (use `create` or `open`)."""
+
+    def __init__(self, f: h5py.File):
+        self.f = f
+
+    @property
+    def path(self) -> Path:
+        return Path(self.f.filename)
+
+    @classmethod
+    def create(cls, path: Path, *, algo: str, config_toml: str, meta: Mapping[str, Any] | None = None) -> "RunFile":
+        """A new run file at `path` (must not exist)."""
+        if path.exists():
+            raise SwarmctlError(f"{path} already exists")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        f = h5py.File(path, "w")
+        f.attrs["format"] = FORMAT
+        f.attrs["swarmctl_version"] = __version__
+        f.attrs["algo"] = algo
+        f.attrs["config_toml"] = config_toml
+        f.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        for key, value in (meta or {}).items():
+            f.attrs[key] = value
+        f.create_group("episodes")
+        f.create_group("learner")
+        f.create_group("counters")
+        f.flush()
+        return cls(f)
+
+    @classmethod
+    def open(cls, path: Path, mode: str = "r") -> "RunFile":
+        """An existing run file; SwarmctlError if missing, unreadable or not a swarmctl run."""
+        if not path.is_file():
+            raise SwarmctlError(f"no run file at {path}")
+        try:
+            f = h5py.File(path, mode)
+        except OSError as err:
+            raise SwarmctlError(f"{path} is not a readable HDF5 file ({err.__class__.__name__}: {err})") from None
+        if f.attrs.get("format") != FORMAT:
+            f.close()
+            raise SwarmctlError(f"{path} is not a swarmctl run (format {f.attrs.get('format')!r})")
+        return cls(f)
+
+    # ------------------------------------------------------------------ content
+
+    @property
+    def algo(self) -> str:
+        return str(self.f.attrs["algo"])
+
+    @property
+    def config_toml(self) -> str:
+        return str(self.f.attrs["config_toml"])
+
+    def replay_group(self) -> h5py.Group:
+        return self.f.require_group("replay")
+
+    def n_episodes(self) -> int:
+        eps = self.f["episodes"]
+        return int(eps["episode"].shape[0]) if "episode" in eps else 0
+
+    def append_episodes(self, columns: Mapping[str, np.ndarray]) -> None:
+        """Append rows: every column has the same length (bools stored as uint8)."""
+        group = self.f["episodes"]
+        for name, values in columns.items():
+            values = np.asarray(values)
+            _append(group, name, values.astype(np.uint8) if values.dtype == np.bool_ else values)
+        self.f.flush()
+
+    def append_learner(self, columns: Mapping[str, np.ndarray]) -> None:
+        """Append rows of learner statistics (one row per logging interval)."""
+        group = self.f["learner"]
+        for name, values in columns.items():
+            _append(group, name, np.asarray(values))
+        self.f.flush()
+
+    def truncate(self, episodes: int) -> None:
+        """Drop episode and learner rows past the first `episodes` (resume after a crash)."""
+        for group_name in ("episodes", "learner"):
+            group = self.f[group_name]
+            for name in group:
+                if group[name].shape[0] > episodes:
+                    group[name].resize(episodes, axis=0)
+        self.f.flush()
+
+    def set_counters(self, **values: Any) -> None:
+        for key, value in values.items():
+            self.f["counters"].attrs[key] = value
+        self.f.flush()
+
+    def episodes(self) -> dict[str, np.ndarray]:
+        """Every episode column as an array."""
+        return {name: ds[...] for name, ds in self.f["episodes"].items()}
+
+    def close(self) -> None:
+        if self.f.id.valid:
+            self.f.flush()
+            self.f.close()

@@ -1,0 +1,263 @@
+"""In-process training (`swarmctl train --workers 0`): rollout -> replay -> learner -> run store.
+
+    trainer = Trainer.create(cfg, Path("runs/masac-ca-1"))      # or Trainer.resume(path)
+    summary = trainer.run(on_episode=print)
+
+Everything random is seeded from `cfg.train.seed`, so the same seed gives bit-identical
+episode records. Checkpoints are taken at episode boundaries, after flushing the replay, so a
+resumed run continues from a consistent point.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from swarmctl.actors.rollout import RandomPolicy, Rollout
+from swarmctl.config import Config, config_from_dict, to_toml
+from swarmctl.env import SwarmEnv
+from swarmctl.errors import SwarmctlError
+from swarmctl.learner.batch import role_batch
+from swarmctl.learner.maddpg import MaddpgLearner
+from swarmctl.learner.noise import OUNoise
+from swarmctl.learner.replay import Replay
+from swarmctl.learner.sac import SacLearner
+from swarmctl.store.checkpoints import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from swarmctl.store.runfile import RunFile
+
+ALGO_REWARD = {"masac-ca": "masac-ca", "masac": "masac"}  # maddpg and random keep the config's reward
+
+
+def resolve_algo(cfg: Config, algo: str) -> Config:
+    """`cfg` with train.algo set and, for the SAC variants, the env reward that defines them."""
+    env = replace(cfg.env, reward=ALGO_REWARD.get(algo, cfg.env.reward))
+    return replace(cfg, env=env, train=replace(cfg.train, algo=algo))
+
+
+def make_learner(cfg: Config, n_uavs: int) -> SacLearner | MaddpgLearner | None:
+    """The learner of `cfg.train.algo` for an N-UAV swarm (None for the random policy)."""
+    algo, seed = cfg.train.algo, cfg.train.seed + 1
+    if algo in ("masac-ca", "masac"):
+        return SacLearner(n_uavs=n_uavs, cfg=cfg.sac, seed=seed)
+    if algo == "maddpg":
+        return MaddpgLearner(n_uavs=n_uavs, cfg=cfg.sac, noise=cfg.train.maddpg_noise, seed=seed)
+    return None
+
+
+@dataclass(frozen=True)
+class Progress:
+    """The state of a run after an episode ended (what the CLI displays)."""
+
+    episode: int
+    total: int
+    success_rate: float  # over the last (up to) 100 episodes
+    return_leader: float  # mean over the last 100
+    return_wingmen: float
+    env_steps: int
+    updates: int
+    elapsed: float  # s of this process
+    env_steps_per_s: float
+    updates_per_s: float
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What a finished (or stopped) run reports."""
+
+    run_dir: Path
+    episodes: int
+    env_steps: int
+    updates: int
+    success_rate: float
+    wall_time: float
+    time_split: dict[str, float]  # s in env, inference, update, store
+
+
+class Trainer:
+    """Owns the env, learner, replay and run file of one run directory."""
+
+    def __init__(self, cfg: Config, run_dir: Path, run: RunFile, checkpoint: dict | None):
+        self.cfg, self.run_dir, self.file = cfg, run_dir, run
+        t = cfg.train
+        self.env = SwarmEnv(cfg.env, cfg.reward, n_envs=t.envs, seed=t.seed, auto_reset=False)
+        self.n_uavs = self.env.n_uavs
+        self.rng = np.random.default_rng(t.seed + 2)  # replay sampling, wingman choice, OU, random policy
+        noise = OUNoise(shape=(t.envs, self.n_uavs, 2), sigma=cfg.sac.ou_sigma, theta=cfg.sac.ou_theta, dt=cfg.sac.ou_dt, rng=self.rng)
+        self.rollout = Rollout(self.env, noise=noise)
+        self.learner = make_learner(cfg, self.n_uavs)
+        self._act = RandomPolicy(self.rng) if self.learner is None else (lambda obs: self.learner.act(obs))
+        self.replay = Replay(capacity=t.replay_capacity, n_uavs=self.n_uavs)
+        self.replay.attach(run.replay_group())
+        self.meta = {"algo": t.algo, "n_uavs": self.n_uavs, "config_toml": to_toml(cfg)}
+        self.episodes = self.env_steps = self.updates = 0
+        self.credit, self.best = 0.0, -1.0
+        self.recent = deque(maxlen=100)  # success of the last 100 episodes
+        self.recent_returns = deque(maxlen=100)  # (leader, wingmen) returns
+        self.times = dict.fromkeys(("env", "inference", "update", "store"), 0.0)
+        self.wall_before = 0.0
+        if checkpoint is not None:
+            self._restore(checkpoint)
+        self.rollout.reset()
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def create(cls, cfg: Config, run_dir: Path) -> "Trainer":
+        """A new run in `run_dir` (which must not hold a run yet)."""
+        if (run_dir / "run.h5").exists():
+            raise SwarmctlError(f"{run_dir} already holds a run (use --resume to continue it)")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.toml").write_text(to_toml(cfg))
+        return cls(cfg, run_dir, RunFile.create(run_dir / "run.h5", algo=cfg.train.algo, config_toml=to_toml(cfg)), None)
+
+    @classmethod
+    def resume(cls, run_dir: Path, episodes: int | None = None) -> "Trainer":
+        """Continue the run in `run_dir` from its latest checkpoint (to `episodes` if given)."""
+        import tomllib
+
+        run = RunFile.open(run_dir / "run.h5", mode="r+")
+        try:
+            cfg = config_from_dict(tomllib.loads(run.config_toml))
+            if episodes is not None:
+                cfg = replace(cfg, train=replace(cfg.train, episodes=episodes))
+            ckpt_path = run_dir / "checkpoints" / "latest.pt"
+            ckpt = load_checkpoint(ckpt_path, expect={"algo": cfg.train.algo, "n_uavs": cfg.env.wingmen + 1}) if ckpt_path.exists() else None
+            return cls(cfg, run_dir, run, ckpt)
+        except BaseException:
+            run.close()
+            raise
+
+    def _restore(self, ckpt: dict) -> None:
+        c = ckpt["counters"]
+        self.episodes, self.env_steps, self.updates = int(c["episodes"]), int(c["env_steps"]), int(c["updates"])
+        self.credit, self.best, self.wall_before = float(c["credit"]), float(c["best"]), float(c["wall_time"])
+        if self.learner is not None:
+            self.learner.load_state_dict(ckpt["learner"])
+        set_rng_state(self.env.rng, ckpt["rng"]["env"])
+        set_rng_state(self.rng, ckpt["rng"]["sample"])
+        self.replay.truncate_to(int(c["transitions"]))
+        self.file.truncate(self.episodes)
+        eps = self.file.episodes()
+        if "success" in eps:
+            self.recent.extend(eps["success"][-100:].astype(bool).tolist())
+            self.recent_returns.extend(zip(eps["return_leader"][-100:].tolist(), eps["return_wingmen"][-100:].tolist()))
+
+    def _checkpoint(self, name: str, wall: float) -> None:
+        self.replay.flush()
+        counters = {
+            "episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
+            "transitions": self.replay.total, "credit": self.credit, "best": self.best, "wall_time": wall,
+        }
+        payload = {
+            "meta": self.meta,
+            "counters": counters,
+            "learner": self.learner.state_dict() if self.learner is not None else {},
+            "rng": {"env": rng_state(self.env.rng), "sample": rng_state(self.rng)},
+        }
+        save_checkpoint(self.run_dir / "checkpoints" / f"{name}.pt", payload)
+        self.file.set_counters(**counters)
+
+    # ------------------------------------------------------------------ loop
+
+    def run(self, on_episode: Callable[[Progress], None] | None = None, should_stop: Callable[[], bool] = lambda: False) -> Summary:
+        """Train until `train.episodes` episodes are recorded (or `should_stop()`), then checkpoint."""
+        cfg, t = self.cfg, self.cfg.train
+        start = time.perf_counter()
+        steps0, updates0 = self.env_steps, self.updates
+        stats_sum: dict[str, np.ndarray] = {}
+        stats_n = 0
+        clock = time.perf_counter
+        try:
+            while self.episodes < t.episodes and not should_stop():
+                t0 = clock()
+                explore = self.learner is not None and self.episodes < cfg.sac.ou_episodes
+                batch = self.rollout.step(self.policy, explore=explore)
+                t1 = clock()
+                self.times["env"] += t1 - t0  # inference is moved out of it in `policy`
+                if self.learner is not None:
+                    self.replay.add(batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated, batch.truncated, batch.valid)
+                self.env_steps += len(batch.obs)
+                if self.learner is not None and len(self.replay) >= t.learning_starts:
+                    self.credit += t.updates_per_step * len(batch.obs)
+                    while self.credit >= 1.0:
+                        stats = self.learner.update(role_batch(self.replay.sample(cfg.sac.batch_size, self.rng), self.rng))
+                        self.updates += 1
+                        self.credit -= 1.0
+                        for key, value in asdict(stats).items():
+                            stats_sum[key] = stats_sum.get(key, 0.0) + value
+                        stats_n += 1
+                t2 = clock()
+                self.times["update"] += t2 - t1
+                if batch.episodes is not None:
+                    self._record(batch.episodes, stats_sum, stats_n, clock() - start)
+                    stats_sum, stats_n = {}, 0
+                    if self.episodes % t.checkpoint_every < len(batch.episodes) or self.episodes >= t.episodes:
+                        self._checkpoint("latest", self.wall_before + clock() - start)
+                        rate = float(np.mean(self.recent))
+                        if len(self.recent) >= min(100, t.episodes) and rate >= self.best:
+                            self.best = rate
+                            self._checkpoint("best", self.wall_before + clock() - start)
+                    self.rollout.restart_finished()
+                    if on_episode is not None:
+                        elapsed = clock() - start
+                        on_episode(self._progress(elapsed, steps0, updates0))
+                self.times["store"] += clock() - t2
+        finally:
+            wall = self.wall_before + clock() - start
+            if self.episodes:
+                self._checkpoint("latest", wall)
+            self.file.set_counters(**{f"time_{k}": v for k, v in self.times.items()})
+            self.file.close()
+        return Summary(self.run_dir, self.episodes, self.env_steps, self.updates, float(np.mean(self.recent)) if self.recent else 0.0, wall, dict(self.times))
+
+    def policy(self, obs: np.ndarray) -> np.ndarray:
+        """The acting policy, timed (its time counts as inference, not env)."""
+        t0 = time.perf_counter()
+        action = self._act(obs)
+        dt = time.perf_counter() - t0
+        self.times["inference"] += dt
+        self.times["env"] -= dt
+        return action
+
+    def _record(self, rec, stats_sum: dict, stats_n: int, elapsed: float) -> None:
+        k = len(rec)
+        cols = {f"{name}": np.asarray(value) for name, value in rec._asdict().items()}
+        cols["episode"] = np.arange(self.episodes, self.episodes + k)
+        cols["env_steps"] = np.full(k, self.env_steps)
+        cols["updates"] = np.full(k, self.updates)
+        cols["wall_time"] = np.full(k, self.wall_before + elapsed)
+        self.file.append_episodes(cols)
+        learner_cols = {key: np.repeat((value / max(stats_n, 1))[None], k, axis=0) for key, value in stats_sum.items()}
+        if learner_cols:
+            learner_cols["updates_in_interval"] = np.full(k, stats_n)
+            self.file.append_learner(learner_cols)
+        self.episodes += k
+        self.recent.extend(rec.success.tolist())
+        self.recent_returns.extend(zip(rec.return_leader.tolist(), rec.return_wingmen.tolist()))
+
+    def _progress(self, elapsed: float, steps0: int, updates0: int) -> Progress:
+        returns = np.array(self.recent_returns)
+        return Progress(
+            episode=self.episodes, total=self.cfg.train.episodes,
+            success_rate=float(np.mean(self.recent)),
+            return_leader=float(returns[:, 0].mean()),
+            return_wingmen=float(returns[:, 1].mean()),
+            env_steps=self.env_steps, updates=self.updates, elapsed=elapsed,
+            env_steps_per_s=(self.env_steps - steps0) / max(elapsed, 1e-9),
+            updates_per_s=(self.updates - updates0) / max(elapsed, 1e-9),
+        )
+
+
+def torch_threads() -> int:
+    """Set torch to the CPU cores this process may use; returns the count."""
+    import os
+
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    torch.set_num_threads(n)
+    return n
