@@ -176,6 +176,7 @@ class Trainer:
         try:
             while self.episodes < t.episodes and not should_stop():
                 t0 = clock()
+                self.rollout.restart_finished()  # lazily, so a checkpoint never sees the next episode's draw
                 explore = self.learner is not None and self.episodes < cfg.sac.ou_episodes
                 batch = self.rollout.step(self.policy, explore=explore)
                 t1 = clock()
@@ -203,7 +204,6 @@ class Trainer:
                         if len(self.recent) >= min(100, t.episodes) and rate >= self.best:
                             self.best = rate
                             self._checkpoint("best", self.wall_before + clock() - start)
-                    self.rollout.restart_finished()
                     if on_episode is not None:
                         elapsed = clock() - start
                         on_episode(self._progress(elapsed, steps0, updates0))

@@ -780,3 +780,21 @@ def test_dtgo_reaches_a_wingman_holding_early():
     assert second.terms[0, 1, idx] == pytest.approx(-100.0 * min(tgo_leader, 10.0))
     assert second.terms[0, 1, TERMS.index("goal")] == 0.0  # other per-step terms stop while holding
     assert first.terms[0, 1, TERMS.index("goal")] == 1000.0
+
+
+def test_leaving_the_plane_costs_p1_in_edge():
+    from tests.helpers import make_env as _make_env
+
+    env = _make_env()
+    env.reset(
+        scenario={
+            "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+            "wingmen": [{"x": 9950.0, "y": 4000.0, "heading": 0.0, "speed": 200.0}],
+            "goal": {"x": 5000.0, "y": 7000.0},
+            "obstacles": [],
+        }
+    )
+    res = env.step(np.zeros((1, 2, 2)))
+    assert not env.alive[0, 1] and res.terminated[0, 1]
+    assert res.terms[0, 1, TERMS.index("edge")] == -500.0
+    assert res.terms[0, 0, TERMS.index("edge")] == 0.0

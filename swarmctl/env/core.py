@@ -262,7 +262,7 @@ class SwarmEnv:
             pos=pos, vel=speed[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1), speed=speed,
             dist_goal=dist_goal, heading_error=heading_error, obst_dist=obst_dist, obst_radius=self.obst_radius,
             edge_dist=edge_dist, slot_dist=slot_dist, leader_dist=leader_dist, stagnation=stagn,
-            stagnating=stagnating, leader_of=leader_of, t=t_next, valid=valid, active=active, hit=hit,
+            stagnating=stagnating, leader_of=leader_of, t=t_next, valid=valid, active=active, hit=hit, left=out,
             arrived_now=arrived_now, arrived=arrived, arrive_step=arrive_step, success=success,
             leader_only=ended & leader_arr & ~success, ended=ended, tgo=tgo, dt=dt, window_steps=self.window_steps,
         )

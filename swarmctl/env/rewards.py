@@ -28,7 +28,8 @@ class StepContext:
     obst_radius (n, M), edge_dist (n, N, 4) distances to the four plane edges,
     slot_dist (n, K) = |P_k - Q_k|, leader_dist (n, K) = |P_k - L|, stagnation (n, N) = N_S,
     stagnating (n, N) bool, leader_of (n,) bool, t (n,) steps done.
-    Events: valid (n, N) in the episode at step start (flying or holding), active (n, N) flying at step start, hit (n, N) obstacle collision this step,
+    Events: valid (n, N) in the episode at step start (flying or holding), active (n, N) flying at step start, hit (n, N) obstacle collision this step, left (n, N)
+    left the plane this step,
     arrived_now (n, N), arrived (n, N) after the step, arrive_step (n, N) (-1 if not),
     success (n,), leader_only (n,) case 2 of r_termination, ended (n,) episode terminated.
     tgo (n, N) remaining-time estimate of Eq. (16) in s (0 once arrived).
@@ -52,6 +53,7 @@ class StepContext:
     valid: np.ndarray
     active: np.ndarray
     hit: np.ndarray
+    left: np.ndarray
     arrived_now: np.ndarray
     arrived: np.ndarray
     arrive_step: np.ndarray
@@ -70,7 +72,8 @@ def _per_role(leader: float, wingman: float, n_uavs: int) -> np.ndarray:
 
 
 def _edge(c: StepContext, rc: RewardConfig) -> np.ndarray:
-    """Eq. (6): C * sum over the four edges of max(0, (S - dist_d) / S); S, C halve inside D2."""
+    """Eq. (6): C * sum over the four edges of max(0, (S - dist_d) / S); S, C halve inside D2.
+    Leaving the plane costs the collision penalty P1 (the UAV is lost, as on a collision)."""
     n_uavs = c.pos.shape[1]
     s1 = _per_role(rc.leader.boundary_threshold, rc.wingman.boundary_threshold, n_uavs)
     c1 = _per_role(rc.leader.boundary_coef, rc.wingman.boundary_coef, n_uavs)
@@ -78,7 +81,8 @@ def _edge(c: StepContext, rc: RewardConfig) -> np.ndarray:
     s = np.where(near, 0.5 * s1, s1)
     coef = np.where(near, 0.5 * c1, c1)
     x = np.maximum(0.0, (s[..., None] - c.edge_dist) / s[..., None])
-    return coef * (x[..., 0] + x[..., 1] + x[..., 2] + x[..., 3]) + 0.0
+    p1 = _per_role(rc.leader.collision_penalty, rc.wingman.collision_penalty, n_uavs)
+    return np.where(c.left, p1, coef * (x[..., 0] + x[..., 1] + x[..., 2] + x[..., 3])) + 0.0
 
 
 def _obstacle(c: StepContext, rc: RewardConfig) -> np.ndarray:

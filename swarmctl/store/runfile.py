@@ -72,9 +72,10 @@ class RunFile:
             f = h5py.File(path, mode)
         except OSError as err:
             raise SwarmctlError(f"{path} is not a readable HDF5 file ({err.__class__.__name__}: {err})") from None
-        if f.attrs.get("format") != FORMAT:
+        fmt = f.attrs.get("format")
+        if fmt != FORMAT:
             f.close()
-            raise SwarmctlError(f"{path} is not a swarmctl run (format {f.attrs.get('format')!r})")
+            raise SwarmctlError(f"{path} is not a swarmctl run (format {fmt!r})")
         return cls(f)
 
     # ------------------------------------------------------------------ content
