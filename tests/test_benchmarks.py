@@ -21,3 +21,24 @@ def test_env_benchmark_quick_prints_json_contract():
     combos = {(r["n_envs"], r["wingmen"], r["obstacles"]) for r in out["results"]}
     assert combos == {(n, w, o) for n in (1, 64, 1024) for w in (1, 4) for o in (1, 10)}
     assert out["memory"]["linear"] is True
+
+
+def test_learner_benchmark_quick_prints_json_contract():
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "learner.py"), "--json", "--quick"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    rates = (
+        "joint_updates_per_s", "update_only_per_s", "naive_updates_per_s", "speedup_vs_naive",
+        "joint_updates_per_s_4_wingmen", "update_only_per_s_4_wingmen", "naive_updates_per_s_4_wingmen",
+        "speedup_vs_naive_4_wingmen",
+    )
+    for key in rates:
+        assert isinstance(out[key], (int, float)) and out[key] > 0, key
+    for key in ("meets_updates_target", "meets_speedup_target"):
+        assert isinstance(out[key], bool), key
+    assert out["torch_threads"] >= 1 and out["batch_size"] == 128 and out["repeats"] == 2
+    assert out["statistic"] == "median" and out["quick"] is True and "machine" in out
+    assert [(r["wingmen"], r["naive_agents"]) for r in out["results"]] == [(1, 2), (4, 5)]

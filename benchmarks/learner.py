@@ -1,0 +1,514 @@
+"""Update-rate benchmark of the stacked SAC learner (`swarmctl.learner.sac.SacLearner`).
+
+    python benchmarks/learner.py            # readable table, then the JSON on the last line
+    python benchmarks/learner.py --json     # only the JSON object (one line)
+    python benchmarks/learner.py --quick    # smoke test: fewer repeats, shorter runs
+
+For a swarm of 1 leader + 1 wingman (n_uavs=2) and 1 leader + 4 wingmen (n_uavs=5) it times
+
+* the real learner: `SacLearner(n_uavs=N, cfg=SacConfig(), seed)`; one "joint update" is one
+  call of `update`, which updates every role (leader and the shared wingman networks) at once.
+  The timed loop is what training pays per update:
+  `learner.update(role_batch(replay.sample(128, rng), rng))`, on a `Replay(capacity=20000)`
+  filled with a few thousand random transitions first. The update-only rate (batches built
+  before the timed loop, a ring of them reused) is reported beside it.
+* a naive per-agent PyTorch baseline, the way most MASAC implementations are written: every
+  agent (the leader and EACH wingman, so 2 agents at 1+1 and 5 at 1+4) has its own
+  `nn.Linear` networks (actor 10-256-256-4 with a tanh-squashed Gaussian head, twin Q
+  (10N+2)-256-256-1, V 10N-256-256-1 and a target V) and its own `torch.optim.Adam` per
+  network (and for its log alpha), and the agents are updated one after another in a Python
+  loop with the same losses as `SacLearner.update` (Eq. 17-20: Q vs r + gamma V_target(s'),
+  V vs min_i Q_i(s, a~pi) - alpha log pi, actor alpha log pi - Q0(s, a~pi) with the critics
+  frozen, alpha loss, soft update of the target V). One naive "joint update" updates every
+  agent once; its timed loop also samples the replay once and builds every agent's tensors.
+
+Each timing is a time-boxed run (`--budget` s, at least one update) repeated `--repeats`
+times after a warm-up, the four variants of a swarm size interleaved so drift on a noisy
+machine hits all alike; the reported rate is the MEDIAN over repeats. Garbage collection is
+paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op threads
+(default: the usable cores, `len(os.sched_getaffinity(0))`).
+
+* joint_updates_per_s = SacLearner updates (sampling + role_batch included) / s at 1+1;
+* naive_updates_per_s = naive joint updates (sampling included) / s at 1+1;
+* speedup_vs_naive = joint_updates_per_s / naive_updates_per_s; `_4_wingmen` keys: 1+4;
+* update_only_per_s, naive_update_only_per_s: the same without sampling; per swarm size the
+  results also give sampling_ms_per_update (replay.sample + role_batch timed alone).
+
+torch's OpenMP threads spin while waiting for each other, so on a machine whose cores are
+busy with other jobs more threads can be many times SLOWER; `machine.load_avg_1min` (taken
+before timing) shows the other load, and `--threads 1` is the fair setting there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import gc
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from swarmctl.config import SacConfig
+from swarmctl.env.observations import OBS_DIM
+from swarmctl.learner.batch import role_batch
+from swarmctl.learner.nets import actor_head, squashed_gaussian
+from swarmctl.learner.replay import Replay, ReplaySample
+from swarmctl.learner.sac import ACT_DIM, SacLearner
+
+WINGMEN = (1, 4)
+BATCH_SIZE = 128
+REPLAY_CAPACITY = 20_000
+REPLAY_FILL = 4096  # random transitions added before timing
+PREBUILT_BATCHES = 32  # ring of ready batches for the update-only runs
+UPDATES_TARGET = 250.0  # joint updates/s at 1 leader + 1 wingman
+SPEEDUP_TARGET = 3.0  # over the naive per-agent baseline, same setting
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def fill_replay(n_uavs: int, rng: np.random.Generator, n: int = REPLAY_FILL) -> Replay:
+    """A Replay holding n random transitions (some terminated, truncated or invalid rows)."""
+    replay = Replay(capacity=REPLAY_CAPACITY, n_uavs=n_uavs)
+    obs = rng.uniform(-1.0, 1.0, (n, n_uavs, OBS_DIM)).astype(np.float32)
+    next_obs = np.clip(obs + rng.normal(0.0, 0.05, obs.shape), -1.0, 1.0).astype(np.float32)
+    action = rng.uniform(-1.0, 1.0, (n, n_uavs, ACT_DIM)).astype(np.float32)
+    reward = rng.normal(0.0, 1.0, (n, n_uavs)).astype(np.float32)
+    terminated = rng.random((n, n_uavs)) < 0.01
+    truncated = rng.random(n) < 0.005
+    valid = rng.random((n, n_uavs)) < 0.95
+    valid[:, 0] = True
+    replay.add(obs, action, reward, next_obs, terminated, truncated, valid)
+    return replay
+
+
+def timed(run: Callable[[float], tuple[int, float]], budget: float) -> tuple[int, float]:
+    """run(budget) -> (updates, seconds), with the garbage collector paused."""
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return run(budget)
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def time_boxed(step: Callable[[], Any]) -> Callable[[float], tuple[int, float]]:
+    """A run(budget) calling step() until `budget` seconds have passed (at least once)."""
+
+    def run(budget: float) -> tuple[int, float]:
+        clock = time.perf_counter
+        n = 0
+        t0 = clock()
+        while True:
+            step()
+            n += 1
+            elapsed = clock() - t0
+            if elapsed >= budget:
+                return n, elapsed
+
+    return run
+
+
+def summarize(rates: list[float]) -> dict[str, Any]:
+    q = np.percentile(rates, [25, 75]) if len(rates) > 1 else [rates[0], rates[0]]
+    med = statistics.median(rates)
+    return {
+        "median": med,
+        "min": min(rates),
+        "max": max(rates),
+        "iqr_rel": float((q[1] - q[0]) / med) if med else 0.0,
+    }
+
+
+def n_params(modules) -> int:
+    return sum(p.numel() for m in modules for p in m.parameters())
+
+
+# ----------------------------------------------------------------------------- real learner
+
+
+class Joint:
+    """The real learner; `full` samples + builds the role batch + updates, `update_only` updates."""
+
+    def __init__(self, n_uavs: int, seed: int):
+        self.learner = SacLearner(n_uavs=n_uavs, cfg=SacConfig(), seed=seed)
+        self.replay = fill_replay(n_uavs, np.random.default_rng(seed + 1))
+        self.rng = np.random.default_rng(seed + 2)
+        self.ring = [role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng) for _ in range(PREBUILT_BATCHES)]
+        self.k = 0
+
+    def full(self) -> None:
+        self.learner.update(role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng))
+
+    def update_only(self) -> None:
+        self.learner.update(self.ring[self.k])
+        self.k = (self.k + 1) % len(self.ring)
+
+    def sample_only(self) -> None:
+        role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng)
+
+    def parameters(self) -> int:
+        lr = self.learner
+        return n_params((lr.actor, lr.qf, lr.vf)) + lr.log_alpha.numel()
+
+
+# ----------------------------------------------------------------------------- naive baseline
+
+
+def mlp(sizes: tuple[int, ...], init_std: float, gen: torch.Generator) -> nn.Sequential:
+    """nn.Linear + ReLU MLP, weights ~ N(0, init_std) and biases 0 as the learner's (Table 1)."""
+    layers: list[nn.Module] = []
+    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        lin = nn.Linear(fan_in, fan_out)
+        with torch.no_grad():
+            lin.weight.normal_(0.0, init_std, generator=gen)
+            lin.bias.zero_()
+        layers.append(lin)
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class AgentBatch(NamedTuple):
+    """One agent's tensors: state, next_state (B, 10N); obs (B, 10); action (B, 2); reward,
+    done, weight (B,)."""
+
+    state: torch.Tensor
+    obs: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+    next_state: torch.Tensor
+    done: torch.Tensor
+    weight: torch.Tensor
+
+
+def agent_batches(sample: ReplaySample) -> list[AgentBatch]:
+    """Every agent's view of one replay sample (global state shared, own obs/action/reward)."""
+    bsz = sample.reward.shape[0]
+    state = torch.from_numpy(sample.obs.reshape(bsz, -1))
+    next_state = torch.from_numpy(sample.next_obs.reshape(bsz, -1))
+    done = sample.terminated.astype(np.float32)
+    weight = sample.valid.astype(np.float32)
+    return [
+        AgentBatch(
+            state=state,
+            obs=torch.from_numpy(np.ascontiguousarray(sample.obs[:, i])),
+            action=torch.from_numpy(np.ascontiguousarray(sample.action[:, i])),
+            reward=torch.from_numpy(np.ascontiguousarray(sample.reward[:, i])),
+            next_state=next_state,
+            done=torch.from_numpy(np.ascontiguousarray(done[:, i])),
+            weight=torch.from_numpy(np.ascontiguousarray(weight[:, i])),
+        )
+        for i in range(sample.reward.shape[1])
+    ]
+
+
+def masked_mean(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    return (x * w).sum() / w.sum().clamp_min(1.0)
+
+
+class NaiveAgent:
+    """One agent's SAC: its own nn.Module networks and one Adam per network."""
+
+    def __init__(self, n_uavs: int, cfg: SacConfig, gen: torch.Generator):
+        self.cfg, self.gen = cfg, gen
+        hidden, state_dim = tuple(cfg.hidden), OBS_DIM * n_uavs
+        self.actor = mlp((OBS_DIM, *hidden, 2 * ACT_DIM), cfg.init_std, gen)
+        self.q0 = mlp((state_dim + ACT_DIM, *hidden, 1), cfg.init_std, gen)
+        self.q1 = mlp((state_dim + ACT_DIM, *hidden, 1), cfg.init_std, gen)
+        self.v = mlp((state_dim, *hidden, 1), cfg.init_std, gen)
+        self.v_target = copy.deepcopy(self.v).requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), requires_grad=True)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.q0_opt = torch.optim.Adam(self.q0.parameters(), lr=cfg.critic_lr)
+        self.q1_opt = torch.optim.Adam(self.q1.parameters(), lr=cfg.critic_lr)
+        self.v_opt = torch.optim.Adam(self.v.parameters(), lr=cfg.critic_lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        self.q_params = list(self.q0.parameters()) + list(self.q1.parameters())
+
+    def update(self, b: AgentBatch) -> torch.Tensor:
+        cfg, w = self.cfg, b.weight
+        alpha = self.log_alpha.exp().detach()
+
+        # Eq. (17): both twins against r + gamma V_target(s')
+        with torch.no_grad():
+            u_q = b.reward + cfg.gamma * (1.0 - b.done) * self.v_target(b.next_state).squeeze(-1)
+        sa = torch.cat([b.state, b.action], dim=-1)
+        q0 = self.q0(sa).squeeze(-1)
+        q1 = self.q1(sa).squeeze(-1)
+        qf_loss = masked_mean((q0 - u_q) ** 2, w) + masked_mean((q1 - u_q) ** 2, w)
+        self.q0_opt.zero_grad(set_to_none=True)
+        self.q1_opt.zero_grad(set_to_none=True)
+        qf_loss.backward()
+        self.q0_opt.step()
+        self.q1_opt.step()
+
+        # a ~ pi(.|s), reparameterised; critics frozen for the actor's loss
+        mean, log_std = actor_head(self.actor(b.obs))
+        noise = torch.randn(mean.shape, generator=self.gen)
+        pi_action, log_pi = squashed_gaussian(mean, log_std, noise)
+        for p in self.q_params:
+            p.requires_grad_(False)
+        sa_pi = torch.cat([b.state, pi_action], dim=-1)
+        q0_pi = self.q0(sa_pi).squeeze(-1)
+        q1_pi = self.q1(sa_pi).squeeze(-1)
+        for p in self.q_params:
+            p.requires_grad_(True)
+
+        # Eq. (18): V against min_i Q_i(s, a) - alpha log pi
+        u_v = (torch.min(q0_pi, q1_pi) - alpha * log_pi).detach()
+        vf_loss = masked_mean((self.v(b.state).squeeze(-1) - u_v) ** 2, w)
+        self.v_opt.zero_grad(set_to_none=True)
+        vf_loss.backward()
+        self.v_opt.step()
+
+        # Eq. (20): actor
+        actor_loss = masked_mean(alpha * log_pi - q0_pi, w)
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+
+        # automatic entropy tuning
+        alpha_loss = masked_mean(-self.log_alpha * (log_pi.detach() + cfg.target_entropy), w)
+        self.alpha_opt.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        self.alpha_opt.step()
+
+        # Eq. (19): soft update of the target V
+        with torch.no_grad():
+            for target, source in zip(self.v_target.parameters(), self.v.parameters()):
+                target.lerp_(source, cfg.tau)
+            return torch.stack(
+                [qf_loss, vf_loss, actor_loss, alpha_loss, self.log_alpha.exp(), -masked_mean(log_pi, w), masked_mean(q0, w)]
+            )
+
+
+class Naive:
+    """n_uavs NaiveAgents updated one after another; `full` also samples and builds their tensors."""
+
+    def __init__(self, n_uavs: int, seed: int):
+        cfg = SacConfig()
+        self.gen = torch.Generator().manual_seed(seed)
+        self.agents = [NaiveAgent(n_uavs, cfg, self.gen) for _ in range(n_uavs)]
+        self.replay = fill_replay(n_uavs, np.random.default_rng(seed + 1))
+        self.rng = np.random.default_rng(seed + 2)
+        self.ring = [agent_batches(self.replay.sample(BATCH_SIZE, self.rng)) for _ in range(PREBUILT_BATCHES)]
+        self.k = 0
+
+    def _update(self, batches: list[AgentBatch]) -> np.ndarray:
+        return torch.stack([agent.update(b) for agent, b in zip(self.agents, batches)]).numpy()
+
+    def full(self) -> None:
+        self._update(agent_batches(self.replay.sample(BATCH_SIZE, self.rng)))
+
+    def update_only(self) -> None:
+        self._update(self.ring[self.k])
+        self.k = (self.k + 1) % len(self.ring)
+
+    def parameters(self) -> int:
+        return sum(n_params((a.actor, a.q0, a.q1, a.v)) + 1 for a in self.agents)
+
+
+# ----------------------------------------------------------------------------- measurement
+
+
+def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int) -> dict[str, Any]:
+    n_uavs = wingmen + 1
+    joint, naive = Joint(n_uavs, seed), Naive(n_uavs, seed)
+    variants = {
+        "joint": joint.full,
+        "joint_update_only": joint.update_only,
+        "naive": naive.full,
+        "naive_update_only": naive.update_only,
+    }
+    for step in variants.values():  # warm-up: allocator, optimiser state, thread pool
+        time_boxed(step)(warmup)
+
+    rates: dict[str, list[float]] = {name: [] for name in variants}
+    counts = {name: 0 for name in variants}
+    secs = {name: 0.0 for name in variants}
+    for _ in range(repeats):  # interleaved, so drift on a noisy machine hits all variants
+        for name, step in variants.items():
+            n, s = timed(time_boxed(step), budget)
+            rates[name].append(n / s)
+            counts[name] += n
+            secs[name] += s
+
+    out: dict[str, Any] = {"wingmen": wingmen, "n_uavs": n_uavs, "naive_agents": len(naive.agents)}
+    for name in variants:
+        st = summarize(rates[name])
+        out[name] = {
+            "updates_per_s": st["median"],
+            "updates_per_s_min": st["min"],
+            "updates_per_s_max": st["max"],
+            "ms_per_update": 1e3 / st["median"],
+            "iqr_rel": st["iqr_rel"],
+            "updates_timed": counts[name],
+            "timed_s": secs[name],
+        }
+    n, s = timed(time_boxed(joint.sample_only), budget / 4)
+    out["sampling_ms_per_update"] = 1e3 * s / n  # replay.sample + role_batch, timed alone
+    out["joint"]["parameters"] = joint.parameters()
+    out["naive"]["parameters"] = naive.parameters()
+    j, ju = out["joint"]["updates_per_s"], out["joint_update_only"]["updates_per_s"]
+    nv, nu = out["naive"]["updates_per_s"], out["naive_update_only"]["updates_per_s"]
+    out["speedup_vs_naive"] = j / nv
+    out["speedup_vs_naive_update_only"] = ju / nu
+    return out
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def rounded(obj: Any, digits: int = 6) -> Any:
+    """obj with every float rounded to `digits` significant digits (for a compact JSON)."""
+    if isinstance(obj, float):
+        return float(f"{obj:.{digits}g}")
+    if isinstance(obj, dict):
+        return {k: rounded(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [rounded(v, digits) for v in obj]
+    return obj
+
+
+def usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def machine_info() -> dict[str, Any]:
+    return {
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": usable_cpus(),
+        "load_avg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "mkldnn": bool(torch.backends.mkldnn.is_available()),
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+    }
+
+
+def print_table(report: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=None if sys.stdout.isatty() else 120)
+    m = report["machine"]
+    console.print(
+        f"[bold]SacLearner update benchmark[/bold]  cpus={m['cpu_count']} (usable {m['cpus_usable']})  "
+        f"torch {m['torch']} threads={report['torch_threads']}  batch={report['batch_size']}  "
+        f"repeats={report['repeats']} x {report['budget_s']} s (median)"
+    )
+    table = Table(title="joint updates per second (median of repeats)")
+    for col in ("swarm", "agents", "joint/s", "joint update-only/s", "sampling ms", "naive/s",
+                "naive update-only/s", "speedup", "speedup update-only", "IQR joint"):
+        table.add_column(col, justify="right")
+    for r in report["results"]:
+        table.add_row(
+            f"1+{r['wingmen']}", str(r["naive_agents"]),
+            f"{r['joint']['updates_per_s']:,.1f}", f"{r['joint_update_only']['updates_per_s']:,.1f}",
+            f"{r['sampling_ms_per_update']:.2f}",
+            f"{r['naive']['updates_per_s']:,.1f}", f"{r['naive_update_only']['updates_per_s']:,.1f}",
+            f"{r['speedup_vs_naive']:.2f}x", f"{r['speedup_vs_naive_update_only']:.2f}x",
+            f"{100 * r['joint']['iqr_rel']:.1f}%",
+        )
+    console.print(table)
+
+    def verdict(ok: bool) -> str:
+        return "[green]MET[/green]" if ok else "[red]NOT MET[/red]"
+
+    console.print(
+        f"joint updates/s at 1 leader + 1 wingman: {report['joint_updates_per_s']:,.1f} "
+        f"(target >= {UPDATES_TARGET:g}): {verdict(report['meets_updates_target'])}"
+    )
+    console.print(
+        f"speedup vs naive per-agent loop at 1+1: {report['speedup_vs_naive']:.2f}x, at 1+4: "
+        f"{report['speedup_vs_naive_4_wingmen']:.2f}x (target >= {SPEEDUP_TARGET:g}x at 1+1): "
+        f"{verdict(report['meets_speedup_target'])}"
+    )
+    console.print(f"runtime {report['runtime_s']:.1f} s")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--json", action="store_true", help="print only the JSON object")
+    parser.add_argument("--quick", action="store_true", help="smoke test: 2 repeats of 0.3 s")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=None, help="timed runs per measurement (default 5; quick 2)")
+    parser.add_argument("--budget", type=float, default=None, help="seconds per timed run (default 2; quick 0.3)")
+    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: usable cores)")
+    args = parser.parse_args(argv)
+    repeats = args.repeats if args.repeats is not None else (2 if args.quick else 5)
+    budget = args.budget if args.budget is not None else (0.3 if args.quick else 2.0)
+    threads = args.threads if args.threads is not None else usable_cpus()
+    if repeats < 1 or budget <= 0 or threads < 1:
+        parser.error("--repeats and --threads must be >= 1 and --budget > 0")
+    warmup = 0.0 if args.quick else min(0.5, budget)  # 0: one update per variant
+    torch.set_num_threads(threads)
+
+    def progress(msg: str) -> None:
+        if not args.json:
+            print(msg, file=sys.stderr, flush=True)
+
+    machine = machine_info()  # before timing, so the load average is the other jobs' load
+    t_start = time.perf_counter()
+    results = []
+    for wingmen in WINGMEN:
+        progress(f"timing 1 leader + {wingmen} wingmen ...")
+        results.append(bench_swarm(wingmen, repeats=repeats, budget=budget, warmup=warmup, seed=args.seed))
+    r1, r4 = results
+    report = {
+        "benchmark": "swarmctl.learner.sac.SacLearner.update",
+        "joint_updates_per_s": r1["joint"]["updates_per_s"],
+        "update_only_per_s": r1["joint_update_only"]["updates_per_s"],
+        "naive_updates_per_s": r1["naive"]["updates_per_s"],
+        "naive_update_only_per_s": r1["naive_update_only"]["updates_per_s"],
+        "speedup_vs_naive": r1["speedup_vs_naive"],
+        "joint_updates_per_s_4_wingmen": r4["joint"]["updates_per_s"],
+        "update_only_per_s_4_wingmen": r4["joint_update_only"]["updates_per_s"],
+        "naive_updates_per_s_4_wingmen": r4["naive"]["updates_per_s"],
+        "naive_update_only_per_s_4_wingmen": r4["naive_update_only"]["updates_per_s"],
+        "speedup_vs_naive_4_wingmen": r4["speedup_vs_naive"],
+        "meets_updates_target": bool(r1["joint"]["updates_per_s"] >= UPDATES_TARGET),
+        "meets_speedup_target": bool(r1["speedup_vs_naive"] >= SPEEDUP_TARGET),
+        "meets_speedup_target_4_wingmen": bool(r4["speedup_vs_naive"] >= SPEEDUP_TARGET),
+        "targets": {"joint_updates_per_s": UPDATES_TARGET, "speedup_vs_naive": SPEEDUP_TARGET},
+        "torch_threads": torch.get_num_threads(),
+        "batch_size": BATCH_SIZE,
+        "replay": {"capacity": REPLAY_CAPACITY, "filled": REPLAY_FILL, "contents": "uniform random transitions"},
+        "repeats": repeats,
+        "budget_s": budget,
+        "warmup_s": warmup,
+        "statistic": "median",
+        "quick": bool(args.quick),
+        "seed": args.seed,
+        "joint_update": "SacLearner.update(role_batch(replay.sample(128, rng), rng)): every role once",
+        "naive_update": "per agent (leader + each wingman) nn.Linear nets and Adams, agents updated in a Python loop",
+        "machine": machine,
+        "results": results,
+    }
+    report["runtime_s"] = time.perf_counter() - t_start
+    if not args.json:
+        print_table(report)
+    print(json.dumps(rounded(report), separators=(",", ":")), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
