@@ -144,6 +144,18 @@ class TermWeights:
         return tuple(getattr(self, name) for name in TERMS)
 
 
+# The weights swarmctl trains with (docs/learning.md records how they were chosen). The paper
+# gives none; TermWeights() (all 1) is the reward exactly as written, see unit_weights().
+LEADER_WEIGHTS = TermWeights(
+    edge=0.1, obs=0.1, goal=0.02, follow=0.001, stagnation=0.01, time_penalty=0.01,
+    speed=0.01, reachstep=0.1, termination=0.05, dtgo=1.0,
+)
+WINGMAN_WEIGHTS = TermWeights(
+    edge=0.1, obs=0.1, goal=0.01, follow=0.05, stagnation=0.01, time_penalty=0.01,
+    speed=1.0, reachstep=0.5, termination=1.0, dtgo=0.003,
+)
+
+
 @dataclass(frozen=True, kw_only=True)
 class RoleReward:
     """Per-role coefficients of Table 2. Penalties are stored with their sign."""
@@ -198,7 +210,8 @@ class RewardConfig:
     tgo_speed_floor: float = 1.0  # m/s: closing speed floor in t_go = d / V_C
     leader: RoleReward = field(
         default_factory=lambda: RoleReward(
-            goal_reward=2000.0, heading_coef=10.0, formation_coef=300.0, stagnation_coef=0.1, time_coef=-0.6
+            goal_reward=2000.0, heading_coef=10.0, formation_coef=300.0, stagnation_coef=0.1, time_coef=-0.6,
+            weights=LEADER_WEIGHTS,
         )
     )
     wingman: RoleReward = field(
@@ -209,6 +222,7 @@ class RewardConfig:
             stagnation_coef=1.0,
             time_coef=-0.5,
             tgo_coef=100.0,
+            weights=WINGMAN_WEIGHTS,
         )
     )
     masac: MasacReward = field(default_factory=MasacReward)
@@ -293,6 +307,11 @@ class Config:
 
 
 # ----------------------------------------------------------------------------- loading
+
+
+def unit_weights(rc: RewardConfig) -> RewardConfig:
+    """`rc` with every reward weight 1: the paper's reward exactly as written (Eq. 15)."""
+    return replace(rc, leader=replace(rc.leader, weights=TermWeights()), wingman=replace(rc.wingman, weights=TermWeights()))
 
 
 def _coerce(value: Any, default: Any, key: str) -> Any:

@@ -31,7 +31,9 @@ def test_paper_values_in_si_units():
     assert (cfg.env.leader.speed_min, cfg.env.leader.speed_max) == (100.0, 200.0)
     assert (cfg.env.wingman.accel_max, cfg.env.wingman.turn_rate_max) == (8.0, 1.2)
     assert cfg.sac.gamma == 0.9 and cfg.sac.batch_size == 128 and cfg.train.replay_capacity == 20_000
-    assert cfg.reward.leader.weights.vector() == (1.0,) * 10
+    unit = load_config(ROOT / "configs" / "unit-weights.toml")
+    assert unit.reward.leader.weights.vector() == unit.reward.wingman.weights.vector() == (1.0,) * 10
+    assert unit.env == cfg.env and unit.reward.leader.goal_reward == cfg.reward.leader.goal_reward
 
 
 def test_toml_round_trip():

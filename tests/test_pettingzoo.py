@@ -79,8 +79,10 @@ def test_reward_terms_in_infos_match_the_paper():
     assert lt["time_penalty"] == -0.6 and wt["time_penalty"] == -0.5
     # obstacle at 6500: leader 1350 m away > 3 R = 600 m -> no penalty
     assert lt["obs"] == 0.0 and lt["edge"] == 0.0
-    assert rewards["leader"] == pytest.approx(sum(lt.values()))
-    assert rewards["wingman_1"] == pytest.approx(sum(wt.values()))
+    # the reward is the weighted sum (Eq. 15 and the wingman formula) with the configured w
+    weights = env.config.reward
+    assert rewards["leader"] == pytest.approx(sum(v * getattr(weights.leader.weights, k) for k, v in lt.items()))
+    assert rewards["wingman_1"] == pytest.approx(sum(v * getattr(weights.wingman.weights, k) for k, v in wt.items()))
 
 
 def test_destroyed_wingman_leaves_agents():

@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from swarmctl.config import TERMS, EnvConfig, RewardConfig, TermWeights, load_config
+from swarmctl.config import TERMS, Config, EnvConfig, RewardConfig, TermWeights, load_config, unit_weights
 from swarmctl.env import SwarmEnv, parallel_env
 
 REL = 1e-9
@@ -61,10 +61,14 @@ def scenario(leader, wingmen, goal=(9000.0, 4000.0), obstacles=FAR_OBSTACLE):
     }
 
 
+UNIT = unit_weights(RewardConfig())  # the reward as written: every weight 1
+
+
 def make_env(wingmen=1, reward_cfg: RewardConfig | None = None, **env_overrides) -> SwarmEnv:
-    """env_overrides are EnvConfig fields (dt, reward="masac", ...); reward_cfg the RewardConfig."""
+    """env_overrides are EnvConfig fields (dt, reward="masac", ...); reward_cfg the RewardConfig
+    (default: the paper's coefficients with unit weights)."""
     cfg = replace(EnvConfig(), wingmen=wingmen, **env_overrides)
-    return SwarmEnv(cfg, reward_cfg, n_envs=1, auto_reset=False)
+    return SwarmEnv(cfg, reward_cfg if reward_cfg is not None else UNIT, n_envs=1, auto_reset=False)
 
 
 def zeros(n_uavs):
@@ -627,7 +631,7 @@ def test_reward_is_weighted_sum_of_terms():
     assert res.reward[0, 0] == pytest.approx(float(res.terms[0, 0] @ lw), rel=REL)
     assert res.reward[0, 1] == pytest.approx(float(res.terms[0, 1] @ ww), rel=REL)
     # The terms themselves do not depend on the weights.
-    base = make_env(reward_cfg=load_config(None, ["reward.stagnation_distance=1000"]).reward)
+    base = make_env(reward_cfg=unit_weights(load_config(None, ["reward.stagnation_distance=1000"]).reward))
     base.reset(scenario=_busy_scenario())
     ref = base.step(np.array([[[0.3, 0.2], [-0.5, 0.1]]]))
     np.testing.assert_allclose(res.terms, ref.terms, rtol=REL)
@@ -635,7 +639,7 @@ def test_reward_is_weighted_sum_of_terms():
 
 
 def test_reward_weight_single_override_and_replace():
-    cfg = load_config(None, ["reward.leader.weights.goal=2.5"])
+    cfg = load_config("configs/unit-weights.toml", ["reward.leader.weights.goal=2.5"])
     env = make_env(reward_cfg=cfg.reward)
     env.reset(scenario=_busy_scenario())
     res = env.step(zeros(2))
@@ -643,7 +647,7 @@ def test_reward_weight_single_override_and_replace():
     assert res.reward[0, 0] == pytest.approx(t[0].sum() + 1.5 * t[0, T["goal"]], rel=REL)
     assert res.reward[0, 1] == pytest.approx(t[1].sum(), rel=REL)
     # Same via dataclasses.replace.
-    rc = RewardConfig()
+    rc = UNIT
     rc = replace(rc, wingman=replace(rc.wingman, weights=TermWeights(follow=-2.0, dtgo=0.0)))
     env = make_env(reward_cfg=rc)
     env.reset(scenario=_busy_scenario())
@@ -693,7 +697,7 @@ def test_full_step_terms_by_hand():
 
 def test_pettingzoo_reward_terms():
     sc = scenario(uav(5000, 4000, 0.2), [uav(5250, 4100), uav(4800, 4200, -0.3, 180.0)], goal=(8000.0, 5000.0))
-    env = parallel_env(wingmen=2, dt=0.1)
+    env = parallel_env(wingmen=2, dt=0.1, config=replace(Config(), reward=UNIT))
     obs, infos = env.reset(options={"scenario": sc})
     assert env.agents == ["leader", "wingman_1", "wingman_2"]
     actions = {"leader": np.array([0.5, -0.5]), "wingman_1": np.array([0.0, 1.0]), "wingman_2": np.array([-1.0, 0.0])}
