@@ -32,6 +32,7 @@ from swarmctl.store.checkpoints import load_checkpoint, rng_state, save_checkpoi
 from swarmctl.store.runfile import RunFile
 
 ALGO_REWARD = {"masac-ca": "masac-ca", "masac": "masac"}  # maddpg and random keep the config's reward
+REPLAY_CHUNK = 1024  # transitions per replay flush: a crash loses at most this many
 
 
 def resolve_algo(cfg: Config, algo: str) -> Config:
@@ -183,6 +184,7 @@ class Trainer:
                 self.times["env"] += t1 - t0  # inference is moved out of it in `policy`
                 if self.learner is not None:
                     self.replay.add(batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated, batch.truncated, batch.valid)
+                    self.replay.flush_if_due(REPLAY_CHUNK)
                 self.env_steps += len(batch.obs)
                 if self.learner is not None and len(self.replay) >= t.learning_starts:
                     self.credit += t.updates_per_step * len(batch.obs)

@@ -80,8 +80,8 @@ def train(
 
             def on_episode(p) -> None:
                 line = (
-                    f"success {p.success_rate:5.1%}  R leader {p.return_leader:8.1f}  R wingmen {p.return_wingmen:8.1f}  "
-                    f"{p.updates_per_s:5.0f} upd/s  {p.env_steps_per_s:6.0f} steps/s"
+                    f"success {p.success_rate:4.0%} R {p.return_leader:.0f}/{p.return_wingmen:.0f} "
+                    f"{p.updates_per_s:.0f} upd/s {p.env_steps_per_s:.0f} st/s"
                 )
                 bar.update(task, completed=p.episode, line=line)
 

@@ -120,6 +120,11 @@ class Replay:
         self.total = committed
         self._flushed_total = committed
 
+    def flush_if_due(self, chunk: int) -> None:
+        """Flush once `chunk` or more rows were added since the last flush."""
+        if self.total - self._flushed_total >= chunk:
+            self.flush()
+
     def flush(self) -> None:
         """Write the rows added since the last flush, then the counters (committed last)."""
         if self._group is None:
