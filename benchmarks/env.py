@@ -35,9 +35,6 @@ import argparse
 import dataclasses
 import gc
 import json
-import os
-import platform
-import statistics
 import sys
 import time
 import tracemalloc
@@ -45,6 +42,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from common import machine_info, rounded, summarize  # benchmarks/common.py
 from swarmctl.config import Config
 from swarmctl.env import SwarmEnv
 
@@ -143,16 +141,6 @@ class Loop:
                 break
         self.k = k
         return sweeps, episodes, elapsed
-
-
-def summarize(rates: list[float]) -> dict[str, Any]:
-    q = np.percentile(rates, [25, 75]) if len(rates) > 1 else [rates[0], rates[0]]
-    return {
-        "median": statistics.median(rates),
-        "min": min(rates),
-        "max": max(rates),
-        "iqr_rel": float((q[1] - q[0]) / statistics.median(rates)) if statistics.median(rates) else 0.0,
-    }
 
 
 # ----------------------------------------------------------------------------- throughput
@@ -296,32 +284,6 @@ def bench_memory(wingmen: int, obstacles: int, *, seed: int, steps: int) -> dict
 
 
 # ----------------------------------------------------------------------------- report
-
-
-def rounded(obj: Any, digits: int = 6) -> Any:
-    """obj with every float rounded to `digits` significant digits (for a compact JSON)."""
-    if isinstance(obj, float):
-        return float(f"{obj:.{digits}g}")
-    if isinstance(obj, dict):
-        return {k: rounded(v, digits) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [rounded(v, digits) for v in obj]
-    return obj
-
-
-def machine_info() -> dict[str, Any]:
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = os.cpu_count()
-    return {
-        "cpu_count": os.cpu_count(),
-        "cpus_usable": usable,
-        "numpy": np.__version__,
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-    }
 
 
 def print_table(report: dict[str, Any]) -> None:

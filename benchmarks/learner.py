@@ -46,9 +46,6 @@ import copy
 import gc
 import json
 import math
-import os
-import platform
-import statistics
 import sys
 import time
 from typing import Any, Callable, NamedTuple
@@ -57,6 +54,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from common import machine_info as base_machine_info, rounded, summarize, usable_cpus  # benchmarks/common.py
 from swarmctl.config import SacConfig
 from swarmctl.env.observations import OBS_DIM
 from swarmctl.learner.batch import role_batch
@@ -118,17 +116,6 @@ def time_boxed(step: Callable[[], Any]) -> Callable[[float], tuple[int, float]]:
                 return n, elapsed
 
     return run
-
-
-def summarize(rates: list[float]) -> dict[str, Any]:
-    q = np.percentile(rates, [25, 75]) if len(rates) > 1 else [rates[0], rates[0]]
-    med = statistics.median(rates)
-    return {
-        "median": med,
-        "min": min(rates),
-        "max": max(rates),
-        "iqr_rel": float((q[1] - q[0]) / med) if med else 0.0,
-    }
 
 
 def n_params(modules) -> int:
@@ -371,37 +358,9 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
 # ----------------------------------------------------------------------------- report
 
 
-def rounded(obj: Any, digits: int = 6) -> Any:
-    """obj with every float rounded to `digits` significant digits (for a compact JSON)."""
-    if isinstance(obj, float):
-        return float(f"{obj:.{digits}g}")
-    if isinstance(obj, dict):
-        return {k: rounded(v, digits) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [rounded(v, digits) for v in obj]
-    return obj
-
-
-def usable_cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def machine_info() -> dict[str, Any]:
-    return {
-        "cpu_count": os.cpu_count(),
-        "cpus_usable": usable_cpus(),
-        "load_avg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
-        "torch": torch.__version__,
-        "torch_threads": torch.get_num_threads(),
-        "mkldnn": bool(torch.backends.mkldnn.is_available()),
-        "numpy": np.__version__,
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-    }
+    return {**base_machine_info(), "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
+            "mkldnn": bool(torch.backends.mkldnn.is_available())}
 
 
 def print_table(report: dict[str, Any]) -> None:

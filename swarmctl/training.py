@@ -183,11 +183,12 @@ class Trainer:
                 t1 = clock()
                 self.times["env"] += t1 - t0  # inference is moved out of it in `policy`
                 if self.learner is not None:
-                    self.replay.add(batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated, batch.truncated, batch.valid)
+                    self.replay.add(*batch.transitions)
                     self.replay.flush_if_due(REPLAY_CHUNK)
-                self.env_steps += len(batch.obs)
+                n_new = len(batch.transitions.obs)
+                self.env_steps += n_new
                 if self.learner is not None and len(self.replay) >= t.learning_starts:
-                    self.credit += t.updates_per_step * len(batch.obs)
+                    self.credit += t.updates_per_step * n_new
                     while self.credit >= 1.0:
                         stats = self.learner.update(role_batch(self.replay.sample(cfg.sac.batch_size, self.rng), self.rng))
                         self.updates += 1
@@ -257,9 +258,11 @@ class Trainer:
 
 
 def torch_threads() -> int:
-    """Set torch to the CPU cores this process may use; returns the count."""
+    """Set torch to the CPU cores this process may use (or to OMP_NUM_THREADS when set, e.g.
+    for several trainings sharing a machine); returns the count."""
     import os
 
     n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    torch.set_num_threads(n)
-    return n
+    n = int(os.environ.get("OMP_NUM_THREADS", n) or n)
+    torch.set_num_threads(max(1, n))
+    return max(1, n)

@@ -52,7 +52,7 @@ def test_sac_learns_to_steer_at_the_goal(seed):
     for _ in range(400):
         rollout.restart_finished()
         b = rollout.step(learner.act)
-        replay.add(b.obs, b.action, b.reward, b.next_obs, b.terminated, b.truncated, b.valid)
+        replay.add(*b.transitions)
         if len(replay) >= 64:
             learner.update(role_batch(replay.sample(64, rng), rng))
     after = final_heading_error(learner)

@@ -16,12 +16,12 @@ from swarmctl.learner.noise import OUNoise
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-class StepBatch(NamedTuple):
-    """One env step of n sub-environments, ready for the replay.
+class Transitions(NamedTuple):
+    """n transitions of an N-UAV swarm (a rollout step, or a replay sample).
 
-    obs, next_obs (n, N, 10) float32; action (n, N, 2) float32 as applied (noise included);
-    reward (n, N) float32; terminated (n, N) bool; truncated (n,) bool; valid (n, N) bool;
-    episodes: records of the episodes that ended, or None.
+    obs, next_obs (n, N, 10) float32; action (n, N, 2) float32 in [-1, 1] as applied (noise
+    included); reward (n, N) float32; terminated (n, N) bool (no bootstrap for that UAV);
+    truncated (n,) bool (time limit); valid (n, N) bool (the UAV took part in the step).
     """
 
     obs: np.ndarray
@@ -31,6 +31,12 @@ class StepBatch(NamedTuple):
     terminated: np.ndarray
     truncated: np.ndarray
     valid: np.ndarray
+
+
+class StepBatch(NamedTuple):
+    """One env step of n sub-environments: its transitions and the episodes that ended (or None)."""
+
+    transitions: Transitions
     episodes: EpisodeRecords | None
 
 
@@ -71,8 +77,8 @@ class Rollout:
             action = np.clip(action + self.noise(), -1.0, 1.0).astype(np.float32)
         res = self.env.step(action)
         batch = StepBatch(
-            self.obs, action, res.reward.astype(np.float32), res.next_obs,
-            res.terminated, res.truncated, res.valid, res.episodes,
+            Transitions(self.obs, action, res.reward.astype(np.float32), res.next_obs, res.terminated, res.truncated, res.valid),
+            res.episodes,
         )
         self.obs = res.next_obs
         return batch

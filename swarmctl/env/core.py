@@ -13,7 +13,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
-from swarmctl.config import TERMS, EnvConfig, RewardConfig
+from swarmctl.config import EnvConfig, RewardConfig
 from swarmctl.env import metrics as M
 from swarmctl.env.geometry import norm2, segment_distance, wrap_angle
 from swarmctl.env.observations import OBS_DIM, nearest_obstacle, observe

@@ -12,31 +12,16 @@ so a writer killed mid-flush leaves a file whose counter still describes complet
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
+from swarmctl.actors.rollout import Transitions
 from swarmctl.env.observations import OBS_DIM
 from swarmctl.errors import SwarmctlError
 
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "truncated", "valid")
 
 
-class ReplaySample(NamedTuple):
-    """B transitions of an N-UAV swarm.
-
-    obs, next_obs (B, N, 10) float32; action (B, N, 2) float32 in [-1, 1]; reward (B, N)
-    float32; terminated (B, N) bool (no bootstrap); truncated (B,) bool; valid (B, N) bool
-    (the UAV took part in this step).
-    """
-
-    obs: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    next_obs: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    valid: np.ndarray
+ReplaySample = Transitions  # a sample has the fields of a rollout step
 
 
 class Replay:
