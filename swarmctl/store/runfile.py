@@ -69,7 +69,8 @@ class RunFile:
         if not path.is_file():
             raise SwarmctlError(f"no run file at {path}")
         try:
-            f = h5py.File(path, mode)
+            # readers do not lock, so a live run can be inspected while training writes it
+            f = h5py.File(path, mode, locking=False) if mode == "r" else h5py.File(path, mode)
         except OSError as err:
             raise SwarmctlError(f"{path} is not a readable HDF5 file ({err.__class__.__name__}: {err})") from None
         fmt = f.attrs.get("format")
