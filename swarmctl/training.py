@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Callable
 
@@ -23,7 +23,7 @@ from swarmctl.actors.rollout import RandomPolicy, Rollout
 from swarmctl.config import Config, config_from_dict, to_toml
 from swarmctl.env import SwarmEnv
 from swarmctl.errors import SwarmctlError
-from swarmctl.learner.batch import role_batch
+from swarmctl.learner.batch import N_ROLES, role_batch
 from swarmctl.learner.maddpg import MaddpgLearner
 from swarmctl.learner.noise import OUNoise
 from swarmctl.learner.replay import Replay
@@ -236,10 +236,12 @@ class Trainer:
         cols["updates"] = np.full(k, self.updates)
         cols["wall_time"] = np.full(k, self.wall_before + elapsed)
         self.file.append_episodes(cols)
-        learner_cols = {key: np.repeat((value / max(stats_n, 1))[None], k, axis=0) for key, value in stats_sum.items()}
-        if learner_cols:
-            learner_cols["updates_in_interval"] = np.full(k, stats_n)
-            self.file.append_learner(learner_cols)
+        if self.learner is not None:  # one row per episode, NaN before learning starts
+            names = [f.name for f in fields(self.learner.stats_type)]
+            nan = np.full(N_ROLES, np.nan, dtype=np.float32)
+            cols = {n: np.repeat((stats_sum[n] / stats_n if stats_n else nan)[None], k, axis=0) for n in names}
+            cols["updates_in_interval"] = np.full(k, stats_n)
+            self.file.append_learner(cols)
         self.episodes += k
         self.recent.extend(rec.success.tolist())
         self.recent_returns.extend(zip(rec.return_leader.tolist(), rec.return_wingmen.tolist()))

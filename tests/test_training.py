@@ -103,6 +103,12 @@ def test_cli_train_writes_run_and_resumes(tmp_path):
     result = cli("--resume", "--run", str(run), "--episodes", "6")
     assert result.exit_code == 0, result.output
     np.testing.assert_array_equal(episodes_of(run)["episode"], np.arange(6))
+    f = RunFile.open(run / "run.h5")
+    try:  # learner statistics: one row per episode, aligned with /episodes
+        assert {name: ds.shape[0] for name, ds in f.f["learner"].items()} == dict.fromkeys(f.f["learner"], 6)
+        assert f.f["learner"]["alpha"].shape == (6, 2)
+    finally:
+        f.close()
 
 
 def one_line_error(result, needle):

@@ -49,6 +49,7 @@ class MaddpgLearner:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
         self.updates = 0
+        self.stats_type = MaddpgStats  # what `update` returns
 
     def _policy(self, net: StackedMLP, obs_all: torch.Tensor) -> torch.Tensor:
         """Actions of every UAV: obs_all (R, B, N, 10) in ego order (leader first) -> (R, B, N, 2)."""

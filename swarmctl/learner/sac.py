@@ -65,6 +65,7 @@ class SacLearner:
         self.vf_opt = torch.optim.Adam(self.vf.parameters(), lr=cfg.critic_lr, fused=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, fused=True)
         self.updates = 0
+        self.stats_type = SacStats  # what `update` returns
 
     # ------------------------------------------------------------------ acting
 
