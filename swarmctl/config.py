@@ -1,4 +1,5 @@
-"""Configuration: frozen dataclasses whose defaults are the paper's values (in SI units).
+"""Configuration: frozen dataclasses whose defaults are the paper's values (in SI units),
+plus the tuned reward weights the paper does not give (docs/learning.md).
 
 `configs/paper.toml` spells out the same values with the paper's symbols; a test keeps the
 two equal, so no file is needed to run. Lengths from the paper's Table 2 are in 10 m pixels
@@ -12,10 +13,8 @@ Unknown keys, wrong types and out-of-range values raise `ConfigError` naming the
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass, field, fields, is_dataclass, replace
-from pathlib import Path
-from typing import Any, Iterable
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 from swarmctl.errors import ConfigError
 
@@ -306,142 +305,13 @@ class Config:
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
-# ----------------------------------------------------------------------------- loading
-
-
 def unit_weights(rc: RewardConfig) -> RewardConfig:
     """`rc` with every reward weight 1: the paper's reward exactly as written (Eq. 15)."""
     return replace(rc, leader=replace(rc.leader, weights=TermWeights()), wingman=replace(rc.wingman, weights=TermWeights()))
 
 
-def _coerce(value: Any, default: Any, key: str) -> Any:
-    """`value` converted to the type of `default`, or ConfigError naming `key`."""
-    if isinstance(default, bool):
-        if isinstance(value, bool):
-            return value
-    elif isinstance(default, int):
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-    elif isinstance(default, float):
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
-    elif isinstance(default, str):
-        if isinstance(value, str):
-            return value
-    elif isinstance(default, tuple):
-        if isinstance(value, (list, tuple)) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
-            return tuple(value)
-    raise ConfigError(key, f"expected {type(default).__name__}, got {value!r}")
+# Loading and writing TOML live in swarmctl.configfile; re-exported here for one import path.
+from swarmctl.configfile import config_from_dict, load_config, to_dict, to_toml  # noqa: E402
 
-
-def _merge(base: Any, data: Any, prefix: str) -> Any:
-    """A copy of dataclass `base` with the entries of the nested dict `data` applied."""
-    if not isinstance(data, dict):
-        raise ConfigError(prefix.rstrip("."), f"expected a table, got {data!r}")
-    names = {f.name for f in fields(base)}
-    changes = {}
-    for key, value in data.items():
-        if key not in names:
-            raise ConfigError(f"{prefix}{key}", "unknown config key")
-        current = getattr(base, key)
-        if is_dataclass(current):
-            changes[key] = _merge(current, value, f"{prefix}{key}.")
-        else:
-            changes[key] = _coerce(value, current, f"{prefix}{key}")
-    try:
-        return replace(base, **changes)
-    except ConfigError as err:
-        raise err.under(prefix) from None
-
-
-def _parse_override(text: str) -> dict[str, Any]:
-    """``"env.leader.speed_max=300"`` as the nested dict ``{"env": {"leader": {"speed_max": 300}}}``."""
-    key, sep, raw = text.partition("=")
-    key = key.strip()
-    if not sep or not key or any(not part for part in key.split(".")):
-        raise ConfigError(key, f"override {text!r} must look like section.key=value")
-    try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw.strip()  # a bare word such as masac-ca is taken as a string
-    nested: dict[str, Any] = {}
-    node = nested
-    parts = key.split(".")
-    for part in parts[:-1]:
-        node = node.setdefault(part, {})
-    node[parts[-1]] = value
-    return nested
-
-
-def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
-    """The configuration from TOML file `path` (defaults if None) with `section.key=value` overrides.
-
-    Raises ConfigError for a missing or unparsable file, an unknown key, a wrong type or
-    an out-of-range value; the message names the key.
-    """
-    cfg = Config()
-    if path is not None:
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError("", f"config file not found: {path}") from None
-        except (OSError, UnicodeDecodeError) as err:
-            raise ConfigError("", f"cannot read config file {path}: {err}") from None
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError("", f"config file {path} is not valid TOML: {err}") from None
-        cfg = _merge(cfg, data, "")
-    for text in overrides:
-        cfg = _merge(cfg, _parse_override(text), "")
-    return cfg
-
-
-def config_from_dict(data: dict[str, Any]) -> Config:
-    """A Config from the nested dict form (as saved in a run), validated like a file."""
-    return _merge(Config(), data, "")
-
-
-def to_dict(cfg: Any) -> dict[str, Any]:
-    """Nested plain-dict form of a config dataclass (tuples become lists)."""
-    out: dict[str, Any] = {}
-    for f in fields(cfg):
-        value = getattr(cfg, f.name)
-        if is_dataclass(value):
-            out[f.name] = to_dict(value)
-        elif isinstance(value, tuple):
-            out[f.name] = list(value)
-        else:
-            out[f.name] = value
-    return out
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
-
-
-def to_toml(cfg: Config) -> str:
-    """The resolved config as TOML text that `load_config` reads back to an equal Config."""
-    lines: list[str] = []
-
-    def emit(table: dict[str, Any], name: str) -> None:
-        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
-        if name:
-            lines.append(f"[{name}]")
-        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
-        lines.append("")
-        for k, v in table.items():
-            if isinstance(v, dict):
-                emit(v, f"{name}.{k}" if name else k)
-
-    emit(to_dict(cfg), "")
-    return "\n".join(lines).strip() + "\n"
+__all__ = ["Config", "EnvConfig", "RewardConfig", "SacConfig", "TrainConfig", "TermWeights", "RoleLimits",
+           "RoleReward", "MasacReward", "TERMS", "ALGOS", "load_config", "config_from_dict", "to_dict", "to_toml", "unit_weights"]
