@@ -42,6 +42,7 @@ before timing) shows the other load, and `--threads 1` is the fair setting there
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import copy
 import gc
 import json
@@ -128,8 +129,8 @@ def n_params(modules) -> int:
 class Joint:
     """The real learner; `full` samples + builds the role batch + updates, `update_only` updates."""
 
-    def __init__(self, n_uavs: int, seed: int):
-        self.learner = SacLearner(n_uavs=n_uavs, cfg=SacConfig(), seed=seed)
+    def __init__(self, n_uavs: int, seed: int, bf16: bool = False):
+        self.learner = SacLearner(n_uavs=n_uavs, cfg=dataclasses.replace(SacConfig(), bf16=bf16), seed=seed)
         self.replay = fill_replay(n_uavs, np.random.default_rng(seed + 1))
         self.rng = np.random.default_rng(seed + 2)
         self.ring = [role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng) for _ in range(PREBUILT_BATCHES)]
@@ -312,9 +313,10 @@ class Naive:
 
 def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int) -> dict[str, Any]:
     n_uavs = wingmen + 1
-    joint, naive = Joint(n_uavs, seed), Naive(n_uavs, seed)
+    joint, naive, joint_bf16 = Joint(n_uavs, seed), Naive(n_uavs, seed), Joint(n_uavs, seed, bf16=True)
     variants = {
         "joint": joint.full,
+        "joint_bf16": joint_bf16.full,  # sac.bf16 = true: bfloat16 matmuls
         "joint_update_only": joint.update_only,
         "naive": naive.full,
         "naive_update_only": naive.update_only,
@@ -439,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
         "naive_updates_per_s": r1["naive"]["updates_per_s"],
         "naive_update_only_per_s": r1["naive_update_only"]["updates_per_s"],
         "speedup_vs_naive": r1["speedup_vs_naive"],
+        "joint_updates_per_s_bf16": r1["joint_bf16"]["updates_per_s"],
         "joint_updates_per_s_4_wingmen": r4["joint"]["updates_per_s"],
         "update_only_per_s_4_wingmen": r4["joint_update_only"]["updates_per_s"],
         "naive_updates_per_s_4_wingmen": r4["naive"]["updates_per_s"],

@@ -259,6 +259,7 @@ class SacConfig:
     ou_theta: float = 0.1
     ou_dt: float = 0.01
     ou_episodes: int = 20  # OU noise only in the first episodes
+    bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): ~3x faster matmuls on AMX CPUs
 
     def __post_init__(self) -> None:
         _positive(self, "actor_lr", "critic_lr", "alpha_lr", "init_std", "initial_alpha", "ou_dt")

@@ -159,3 +159,12 @@ def test_ego_order_and_role_batch():
     torch.testing.assert_close(b.obs[1], b.state[1, :, 10:20])  # ego order: the chosen wingman second
     torch.testing.assert_close(b.state[0, :, :10], b.state[1, :, :10])  # the leader first in both
     assert (b.weight == 1).all()
+
+
+def test_bf16_matmuls_give_close_losses_and_fp32_parameters():
+    full, half = tiny_learner(), tiny_learner(bf16=True)
+    batch = tiny_batch(4)
+    a, b = full.update(batch), half.update(batch)
+    np.testing.assert_allclose(b.qf_loss, a.qf_loss, rtol=0.05)
+    assert all(p.dtype == torch.float32 for p in half.qf.parameters())
+    assert half.act(np.zeros((2, 3, 10), np.float32)).dtype == np.float32

@@ -22,9 +22,13 @@ class StackedMLP(nn.Module):
     Weights ~ N(0, init_std) (Table 1), biases 0.
     """
 
-    def __init__(self, members: int, sizes: tuple[int, ...], *, init_std: float, generator: torch.Generator | None = None):
+    def __init__(
+        self, members: int, sizes: tuple[int, ...], *, init_std: float, generator: torch.Generator | None = None,
+        compute_dtype: torch.dtype = torch.float32,
+    ):
         super().__init__()
         self.members = members
+        self.compute_dtype = compute_dtype  # bfloat16: matmuls in bf16, parameters and output in fp32
         self.sizes = tuple(sizes)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -40,11 +44,14 @@ class StackedMLP(nn.Module):
         n = len(self.weights)
         ws = params[:n] if params is not None else list(self.weights)
         bs = params[n:] if params is not None else list(self.biases)
+        cast = self.compute_dtype != torch.float32
+        if cast:
+            x = x.to(self.compute_dtype)
         for i, (w, b) in enumerate(zip(ws, bs)):
-            x = torch.baddbmm(b, x, w)
+            x = torch.baddbmm(b.to(x.dtype), x, w.to(x.dtype)) if cast else torch.baddbmm(b, x, w)
             if i < n - 1:
                 x = torch.relu(x)
-        return x
+        return x.float() if cast else x
 
     def detached(self) -> list[torch.Tensor]:
         """The parameters as detached tensors, in the order `forward(params=...)` expects."""

@@ -52,11 +52,12 @@ class SacLearner:
         self.gen = torch.Generator().manual_seed(seed)
         hidden = tuple(cfg.hidden)
         state_dim = OBS_DIM * n_uavs
-        self.actor = StackedMLP(N_ROLES, (OBS_DIM, *hidden, 2 * ACT_DIM), init_std=cfg.init_std, generator=self.gen)
+        opts = {"init_std": cfg.init_std, "compute_dtype": torch.bfloat16 if cfg.bf16 else torch.float32}
+        self.actor = StackedMLP(N_ROLES, (OBS_DIM, *hidden, 2 * ACT_DIM), generator=self.gen, **opts)
         # members 2r and 2r + 1 are role r's Q0 and Q1
-        self.qf = StackedMLP(2 * N_ROLES, (state_dim + ACT_DIM, *hidden, 1), init_std=cfg.init_std, generator=self.gen)
-        self.vf = StackedMLP(N_ROLES, (state_dim, *hidden, 1), init_std=cfg.init_std, generator=self.gen)
-        self.vf_target = StackedMLP(N_ROLES, (state_dim, *hidden, 1), init_std=cfg.init_std)
+        self.qf = StackedMLP(2 * N_ROLES, (state_dim + ACT_DIM, *hidden, 1), generator=self.gen, **opts)
+        self.vf = StackedMLP(N_ROLES, (state_dim, *hidden, 1), generator=self.gen, **opts)
+        self.vf_target = StackedMLP(N_ROLES, (state_dim, *hidden, 1), **opts)
         self.vf_target.load_state_dict(self.vf.state_dict())
         self.vf_target.requires_grad_(False)
         self.log_alpha = torch.full((N_ROLES,), math.log(cfg.initial_alpha), requires_grad=True)
