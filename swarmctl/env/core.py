@@ -193,8 +193,7 @@ class SwarmEnv:
         pos = np.where(active[..., None], new_pos, self.pos)
         speed = np.where(active, new_speed, self.speed)
         heading = np.where(active, new_heading, self.heading)
-        turn = heading - self.heading  # |.| <= turn_max dt < pi before wrapping
-        turn = wrap_angle(turn)
+        turn = wrap_angle(heading - self.heading)  # this step's heading change (for J_A)
 
         # Zones (optionally moving, bouncing off the plane's edges) and the goal.
         obst = self.obst_pos
