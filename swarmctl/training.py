@@ -104,6 +104,9 @@ class Trainer:
         self.wall_before = 0.0
         if checkpoint is not None:
             self._restore(checkpoint)
+        else:  # a new run, or one killed before its first checkpoint: start from nothing
+            self.replay.truncate_to(0)
+            self.file.truncate(0)
         self.rollout.reset()
 
     # ------------------------------------------------------------------ construction
@@ -129,6 +132,9 @@ class Trainer:
                 cfg = replace(cfg, train=replace(cfg.train, episodes=episodes))
             ckpt_path = run_dir / "checkpoints" / "latest.pt"
             ckpt = load_checkpoint(ckpt_path, expect={"algo": cfg.train.algo, "n_uavs": cfg.env.wingmen + 1}) if ckpt_path.exists() else None
+            done = int(ckpt["counters"]["episodes"]) if ckpt is not None else 0
+            if cfg.train.episodes < done:
+                raise SwarmctlError(f"--episodes {cfg.train.episodes} is below the {done} episodes this run already has")
             return cls(cfg, run_dir, run, ckpt)
         except BaseException:
             run.close()

@@ -135,10 +135,13 @@ def test_cli_damaged_runs_are_refused_and_left_alone(tmp_path):
     sets = [x for s in SMALL for x in ("--set", s)]
     assert cli("--episodes", "3", "--run", str(run), *sets).exit_code == 0
     ck = run / "checkpoints" / "latest.pt"
-    ck.write_bytes(ck.read_bytes()[:1000])  # truncated checkpoint
+    original = ck.read_bytes()
+    ck.write_bytes(original[:1000])  # truncated checkpoint
     before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
     one_line_error(cli("--resume", "--run", str(run), "--episodes", "5"), "corrupt")
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+    ck.write_bytes(original)
+    one_line_error(cli("--resume", "--run", str(run), "--episodes", "2"), "below the 3 episodes")
     (run / "run.h5").write_bytes(b"garbage")
     one_line_error(cli("--resume", "--run", str(run), "--episodes", "5"), "not a readable HDF5")
     one_line_error(cli("--run", str(run), "--episodes", "5"), "already")
