@@ -119,7 +119,9 @@ class SwarmParallelEnv(ParallelEnv):
         return self.core.state()[0]
 
     def render(self) -> None:
+        """No rendering (render_mode is None)."""
         return None
 
     def close(self) -> None:
+        """Nothing to release."""
         return None

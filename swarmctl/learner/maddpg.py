@@ -104,6 +104,7 @@ class MaddpgLearner:
             return MaddpgStats(*torch.stack([critic_loss, actor_loss, _masked_mean(q, w)]).numpy())
 
     def state_dict(self) -> dict:
+        """Networks, targets, optimisers and generator state, to continue training identically."""
         return {
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
@@ -116,6 +117,7 @@ class MaddpgLearner:
         }
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore `state_dict()` output (strict: shapes must match)."""
         for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
             getattr(self, name).load_state_dict(state[name])
         self.gen.set_state(state["gen"])

@@ -41,6 +41,7 @@ class RunFile:
 
     @property
     def path(self) -> Path:
+        """Where the file lives."""
         return Path(self.f.filename)
 
     @classmethod
@@ -83,16 +84,20 @@ class RunFile:
 
     @property
     def algo(self) -> str:
+        """The run's algorithm (`masac-ca`, `masac`, `maddpg`, `random`)."""
         return str(self.f.attrs["algo"])
 
     @property
     def config_toml(self) -> str:
+        """The resolved configuration as TOML text."""
         return str(self.f.attrs["config_toml"])
 
     def replay_group(self) -> h5py.Group:
+        """The `/replay` group (created on first use)."""
         return self.f.require_group("replay")
 
     def n_episodes(self) -> int:
+        """Episodes recorded so far."""
         eps = self.f["episodes"]
         return int(eps["episode"].shape[0]) if "episode" in eps else 0
 
@@ -121,6 +126,7 @@ class RunFile:
         self.f.flush()
 
     def set_counters(self, **values: Any) -> None:
+        """Write `/counters` attributes (and flush)."""
         for key, value in values.items():
             self.f["counters"].attrs[key] = value
         self.f.flush()
@@ -130,6 +136,7 @@ class RunFile:
         return {name: ds[...] for name, ds in self.f["episodes"].items()}
 
     def close(self) -> None:
+        """Flush and close (idempotent)."""
         if self.f.id.valid:
             self.f.flush()
             self.f.close()
