@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import replace
 
 from swarmctl.config import Config
@@ -29,3 +30,12 @@ def make_env(n_envs=1, seed=0, auto_reset=True, overrides=(), **env_changes) -> 
 
     cfg = load_config(None, list(overrides)) if overrides else Config()
     return SwarmEnv(replace(cfg.env, **env_changes), cfg.reward, n_envs=n_envs, seed=seed, auto_reset=auto_reset)
+
+
+def hand_wrap(a: float) -> float:
+    """(-pi, pi] by repeated +-2 pi, independent of the library's formula."""
+    while a > math.pi:
+        a -= 2.0 * math.pi
+    while a <= -math.pi:
+        a += 2.0 * math.pi
+    return a

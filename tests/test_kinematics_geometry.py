@@ -18,6 +18,7 @@ from swarmctl.config import EnvConfig, TERMS
 from swarmctl.env import OUTCOMES, SwarmEnv
 from swarmctl.env.geometry import segment_distance, wrap_angle
 from swarmctl.errors import ActionError, ScenarioError
+from tests.helpers import hand_wrap
 
 REL = 1e-9
 OBS = TERMS.index("obs")
@@ -54,13 +55,6 @@ def act(*pairs):
     return np.array([list(pairs)], dtype=np.float64)
 
 
-def hand_wrap(a: float) -> float:
-    """(-pi, pi] by repeated +-2 pi, independent of the library's formula."""
-    while a > math.pi:
-        a -= 2.0 * math.pi
-    while a <= -math.pi:
-        a += 2.0 * math.pi
-    return a
 
 
 def euler(state, action, role, dt):

@@ -15,6 +15,7 @@ import pytest
 
 from swarmctl.config import TERMS, Config, EnvConfig, RewardConfig, TermWeights, load_config, unit_weights
 from swarmctl.env import SwarmEnv, parallel_env
+from tests.helpers import hand_wrap
 
 REL = 1e-9
 T = {name: i for i, name in enumerate(TERMS)}
@@ -75,12 +76,6 @@ def zeros(n_uavs):
     return np.zeros((1, n_uavs, 2))
 
 
-def hand_wrap(a: float) -> float:
-    while a > math.pi:
-        a -= 2.0 * math.pi
-    while a <= -math.pi:
-        a += 2.0 * math.pi
-    return a
 
 
 def euler(x, y, psi, v, action=(0.0, 0.0), role=LEADER, dt=1.0):

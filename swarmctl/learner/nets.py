@@ -57,14 +57,6 @@ class StackedMLP(nn.Module):
         """The parameters as detached tensors, in the order `forward(params=...)` expects."""
         return [p.detach() for p in list(self.weights) + list(self.biases)]
 
-    def select(self, members: list[int]) -> "StackedMLP":
-        """A new stack holding copies of the given members (used to export one role)."""
-        out = StackedMLP(len(members), self.sizes, init_std=1.0)
-        with torch.no_grad():
-            for dst, src in zip(list(out.weights) + list(out.biases), list(self.weights) + list(self.biases)):
-                dst.copy_(src[members])
-        return out
-
 
 def squashed_gaussian(mean: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
     """tanh-squashed Gaussian sample and its log-density.
