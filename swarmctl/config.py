@@ -297,6 +297,26 @@ class TrainConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class DistributedConfig:
+    """Ray rollout workers (`swarmctl train --workers N`, docs/scaling.md). Not in the paper."""
+
+    envs_per_worker: int = 1  # sub-environments each worker steps together
+    fragment_steps: int = 25  # env steps per fragment a worker sends (x envs_per_worker transitions)
+    broadcast_every: int = 25  # learner updates between weight broadcasts (one ray.put each)
+    max_policy_lag: int = 8  # most weight versions a fragment's policy may be behind the learner
+    rate_tolerance: float = 2.0  # fragments per worker the inserts may run ahead of the updates
+    cpus_per_worker: float = 1.0  # Ray CPUs reserved per worker
+    max_restarts: int = 20  # worker restarts before training gives up
+    start_timeout: float = 60.0  # s to wait for workers to start (cluster without room: an error)
+
+    def __post_init__(self) -> None:
+        for name in ("envs_per_worker", "fragment_steps", "broadcast_every", "max_policy_lag"):
+            _check(getattr(self, name) >= 1, name, f"must be >= 1, got {getattr(self, name)}")
+        _positive(self, "rate_tolerance", "cpus_per_worker", "start_timeout")
+        _check(self.max_restarts >= 0, "max_restarts", f"must be >= 0, got {self.max_restarts}")
+
+
+@dataclass(frozen=True, kw_only=True)
 class Config:
     """The whole resolved configuration of a run."""
 
@@ -304,6 +324,7 @@ class Config:
     reward: RewardConfig = field(default_factory=RewardConfig)
     sac: SacConfig = field(default_factory=SacConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    distributed: DistributedConfig = field(default_factory=DistributedConfig)
 
 
 def unit_weights(rc: RewardConfig) -> RewardConfig:
@@ -314,5 +335,5 @@ def unit_weights(rc: RewardConfig) -> RewardConfig:
 # Loading and writing TOML live in swarmctl.configfile; re-exported here for one import path.
 from swarmctl.configfile import config_from_dict, load_config, to_dict, to_toml  # noqa: E402
 
-__all__ = ["Config", "EnvConfig", "RewardConfig", "SacConfig", "TrainConfig", "TermWeights", "RoleLimits",
+__all__ = ["Config", "DistributedConfig", "EnvConfig", "RewardConfig", "SacConfig", "TrainConfig", "TermWeights", "RoleLimits",
            "RoleReward", "MasacReward", "TERMS", "ALGOS", "load_config", "config_from_dict", "to_dict", "to_toml", "unit_weights"]

@@ -65,6 +65,12 @@ class Progress:
     elapsed: float  # s of this process
     env_steps_per_s: float
     updates_per_s: float
+    replay_fill: float = 0.0  # fraction of the replay's capacity holding data
+    # with Ray workers (swarmctl.distributed), else empty / 0:
+    worker_steps_per_s: tuple[float, ...] = ()  # env steps per s of each worker's busy time
+    policy_lag: float = 0.0  # mean weight versions behind, over the recent fragments
+    weight_version: int = 0
+    restarts: int = 0
 
 
 @dataclass(frozen=True)
@@ -97,16 +103,20 @@ class Trainer:
         self.replay.attach(run.replay_group())
         self.meta = {"algo": t.algo, "n_uavs": self.n_uavs, "config_toml": to_toml(cfg)}
         self.episodes = self.env_steps = self.updates = 0
+        self.fragments = self.restarts = 0  # rows of /fragments and /restarts (Ray workers)
         self.credit, self.best = 0.0, -1.0
         self.recent = deque(maxlen=100)  # success of the last 100 episodes
         self.recent_returns = deque(maxlen=100)  # (leader, wingmen) returns
         self.times = dict.fromkeys(("env", "inference", "update", "store"), 0.0)
+        self._stats_sum: dict[str, np.ndarray] = {}
+        self._stats_n = 0
+        self._start, self._steps0, self._updates0, self._on_episode = time.perf_counter(), 0, 0, None
         self.wall_before = 0.0
         if checkpoint is not None:
             self._restore(checkpoint)
         else:  # a new run, or one killed before its first checkpoint: start from nothing
             self.replay.truncate_to(0)
-            self.file.truncate(0)
+            self.file.truncate(0, fragments=0, restarts=0)
         self.rollout.reset()
 
     # ------------------------------------------------------------------ construction
@@ -144,12 +154,13 @@ class Trainer:
         c = ckpt["counters"]
         self.episodes, self.env_steps, self.updates = int(c["episodes"]), int(c["env_steps"]), int(c["updates"])
         self.credit, self.best, self.wall_before = float(c["credit"]), float(c["best"]), float(c["wall_time"])
+        self.fragments, self.restarts = int(c.get("fragments", 0)), int(c.get("restarts", 0))
         if self.learner is not None:
             self.learner.load_state_dict(ckpt["learner"])
         set_rng_state(self.env.rng, ckpt["rng"]["env"])
         set_rng_state(self.rng, ckpt["rng"]["sample"])
         self.replay.truncate_to(int(c["transitions"]))
-        self.file.truncate(self.episodes)
+        self.file.truncate(self.episodes, fragments=self.fragments, restarts=self.restarts)
         eps = self.file.episodes()
         if "success" in eps:
             self.recent.extend(eps["success"][-100:].astype(bool).tolist())
@@ -160,6 +171,7 @@ class Trainer:
         counters = {
             "episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
             "transitions": self.replay.total, "credit": self.credit, "best": self.best, "wall_time": wall,
+            "fragments": self.fragments, "restarts": self.restarts,
         }
         payload = {
             "meta": self.meta,
@@ -172,58 +184,92 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop
 
-    def run(self, on_episode: Callable[[Progress], None] | None = None, should_stop: Callable[[], bool] = lambda: False) -> Summary:
-        """Train until `train.episodes` episodes are recorded (or `should_stop()`), then checkpoint."""
-        cfg, t = self.cfg, self.cfg.train
-        start = time.perf_counter()
-        steps0, updates0 = self.env_steps, self.updates
-        stats_sum: dict[str, np.ndarray] = {}
-        stats_n = 0
-        clock = time.perf_counter
+    def run(self, on_episode: Callable[[Progress], None] | None = None, should_stop: Callable[[], bool] = lambda: False,
+            pool=None) -> Summary:
+        """Train until `train.episodes` episodes are recorded (or `should_stop()`), then checkpoint.
+
+        pool: a `swarmctl.actors.pool.WorkerPool` to collect experience with Ray workers
+        (`swarmctl.distributed`); None steps the env in this process (bit-reproducible).
+        """
+        self._start, self._steps0, self._updates0 = time.perf_counter(), self.env_steps, self.updates
+        self._on_episode = on_episode
         try:
-            while self.episodes < t.episodes and not should_stop():
-                t0 = clock()
-                self.rollout.restart_finished()  # lazily, so a checkpoint never sees the next episode's draw
-                explore = self.learner is not None and self.episodes < cfg.sac.ou_episodes
-                batch = self.rollout.step(self.policy, explore=explore)
-                t1 = clock()
-                self.times["env"] += t1 - t0  # inference is moved out of it in `policy`
-                if self.learner is not None:
-                    self.replay.add(*batch.transitions)
-                    self.replay.flush_if_due(REPLAY_CHUNK)
-                n_new = len(batch.transitions.obs)
-                self.env_steps += n_new
-                if self.learner is not None and len(self.replay) >= t.learning_starts:
-                    self.credit += t.updates_per_step * n_new
-                    while self.credit >= 1.0:
-                        stats = self.learner.update(role_batch(self.replay.sample(cfg.sac.batch_size, self.rng), self.rng))
-                        self.updates += 1
-                        self.credit -= 1.0
-                        for key, value in asdict(stats).items():
-                            stats_sum[key] = stats_sum.get(key, 0.0) + value
-                        stats_n += 1
-                t2 = clock()
-                self.times["update"] += t2 - t1
-                if batch.episodes is not None:
-                    self._record(batch.episodes, stats_sum, stats_n, clock() - start)
-                    stats_sum, stats_n = {}, 0
-                    if self.episodes % t.checkpoint_every < len(batch.episodes) or self.episodes >= t.episodes:
-                        self._checkpoint("latest", self.wall_before + clock() - start)
-                        rate = float(np.mean(self.recent))
-                        if len(self.recent) >= min(100, t.episodes) and rate >= self.best:
-                            self.best = rate
-                            self._checkpoint("best", self.wall_before + clock() - start)
-                    if on_episode is not None:
-                        elapsed = clock() - start
-                        on_episode(self._progress(elapsed, steps0, updates0))
-                self.times["store"] += clock() - t2
+            if pool is None:
+                self._loop_local(should_stop)
+            else:
+                from swarmctl.distributed import distributed_loop
+
+                distributed_loop(self, pool, should_stop)
         finally:
-            wall = self.wall_before + clock() - start
+            wall = self.wall_before + time.perf_counter() - self._start
             if self.episodes:
                 self._checkpoint("latest", wall)
             self.file.set_counters(**{f"time_{k}": v for k, v in self.times.items()})
             self.file.close()
-        return Summary(self.run_dir, self.episodes, self.env_steps, self.updates, float(np.mean(self.recent)) if self.recent else 0.0, wall, dict(self.times))
+        rate = float(np.mean(self.recent)) if self.recent else 0.0
+        return Summary(self.run_dir, self.episodes, self.env_steps, self.updates, rate, wall, dict(self.times))
+
+    def _loop_local(self, should_stop: Callable[[], bool]) -> None:
+        cfg, t = self.cfg, self.cfg.train
+        clock = time.perf_counter
+        while self.episodes < t.episodes and not should_stop():
+            t0 = clock()
+            self.rollout.restart_finished()  # lazily, so a checkpoint never sees the next episode's draw
+            batch = self.rollout.step(self.policy, explore=self.exploring())
+            t1 = clock()
+            self.times["env"] += t1 - t0  # inference is moved out of it in `policy`
+            self.insert(batch.transitions)
+            if self.learner is not None and len(self.replay) >= t.learning_starts:
+                self.credit += t.updates_per_step * len(batch.transitions.obs)
+                while self.credit >= 1.0:
+                    self.update_once()
+                    self.credit -= 1.0
+            t2 = clock()
+            self.times["update"] += t2 - t1
+            if batch.episodes is not None:
+                self.record(batch.episodes)
+            self.times["store"] += clock() - t2
+
+    # ------------------------------------------------------------------ steps of a loop
+
+    def exploring(self) -> bool:
+        """Whether actions get OU noise now (the first `sac.ou_episodes` episodes)."""
+        return self.learner is not None and self.episodes < self.cfg.sac.ou_episodes
+
+    def insert(self, transitions) -> None:
+        """Add transitions to the replay (flushed to run.h5 every REPLAY_CHUNK) and count them."""
+        if self.learner is not None:
+            self.replay.add(*transitions)
+            self.replay.flush_if_due(REPLAY_CHUNK)
+        self.env_steps += len(transitions.obs)
+
+    def update_once(self) -> None:
+        """One learner update on a replay sample; its statistics accumulate until the next record."""
+        stats = self.learner.update(role_batch(self.replay.sample(self.cfg.sac.batch_size, self.rng), self.rng))
+        self.updates += 1
+        for key, value in asdict(stats).items():
+            self._stats_sum[key] = self._stats_sum.get(key, 0.0) + value
+        self._stats_n += 1
+
+    def record(self, rec, extra: Callable[[], dict] | None = None) -> None:
+        """Record finished episodes, checkpoint when due, report progress."""
+        t = self.cfg.train
+        elapsed = time.perf_counter() - self._start
+        self._record(rec, self._stats_sum, self._stats_n, elapsed)
+        self._stats_sum, self._stats_n = {}, 0
+        if self.episodes % t.checkpoint_every < len(rec) or self.episodes >= t.episodes:
+            self.checkpoint_now()
+        if self._on_episode is not None:
+            self._on_episode(self._progress(time.perf_counter() - self._start, extra() if extra else {}))
+
+    def checkpoint_now(self) -> None:
+        """Write `latest` (and `best` when the success rate over the last 100 is a new high)."""
+        wall = self.wall_before + time.perf_counter() - self._start
+        self._checkpoint("latest", wall)
+        rate = float(np.mean(self.recent)) if self.recent else 0.0
+        if len(self.recent) >= min(100, self.cfg.train.episodes) and rate >= self.best:
+            self.best = rate
+            self._checkpoint("best", wall)
 
     def policy(self, obs: np.ndarray) -> np.ndarray:
         """The acting policy, timed (its time counts as inference, not env)."""
@@ -252,8 +298,9 @@ class Trainer:
         self.recent.extend(rec.success.tolist())
         self.recent_returns.extend(zip(rec.return_leader.tolist(), rec.return_wingmen.tolist()))
 
-    def _progress(self, elapsed: float, steps0: int, updates0: int) -> Progress:
+    def _progress(self, elapsed: float, extra: dict) -> Progress:
         returns = np.array(self.recent_returns)
+        steps0, updates0 = self._steps0, self._updates0
         return Progress(
             episode=self.episodes, total=self.cfg.train.episodes,
             success_rate=float(np.mean(self.recent)),
@@ -262,6 +309,8 @@ class Trainer:
             env_steps=self.env_steps, updates=self.updates, elapsed=elapsed,
             env_steps_per_s=(self.env_steps - steps0) / max(elapsed, 1e-9),
             updates_per_s=(self.updates - updates0) / max(elapsed, 1e-9),
+            replay_fill=len(self.replay) / self.replay.capacity,
+            **extra,
         )
 
 

@@ -8,9 +8,11 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.console import Console
+from rich.console import Console, Group
+from rich.live import Live
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
+from rich.text import Text
 
 from swarmctl.cli.common import fail, user_errors
 from swarmctl.config import ALGOS, load_config
@@ -28,14 +30,18 @@ def train(
     run: Optional[Path] = typer.Option(None, "--run", help="Run directory (default runs/<algo>-<timestamp>)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --run to its total."),
     overrides: List[str] = typer.Option([], "--set", help="Config override section.key=value (repeatable)."),
+    address: Optional[str] = typer.Option(None, "--address", help="Join a Ray cluster: auto, host:port or ray://host:port."),
+    cpus_per_worker: Optional[float] = typer.Option(None, "--cpus-per-worker", help="Ray CPUs per worker (default 1)."),
 ) -> None:
     """Train a policy (MASAC-CA by default) and record the run in run.h5."""
     from swarmctl.training import Trainer, resolve_algo, torch_threads
 
     if workers < 0:
         fail(f"--workers must be >= 0, got {workers}")
-    if workers > 0:
-        fail("--workers >= 1 (Ray rollout workers) is not available yet; use --workers 0")
+    if cpus_per_worker is not None and not cpus_per_worker > 0:
+        fail(f"--cpus-per-worker must be > 0, got {cpus_per_worker:g}")
+    if workers == 0 and (address is not None or cpus_per_worker is not None):
+        fail("--address and --cpus-per-worker need Ray workers (--workers >= 1)")
     if episodes is not None and episodes <= 0:
         fail(f"--episodes must be > 0, got {episodes}")
     if algo not in ALGOS:
@@ -44,23 +50,31 @@ def train(
         if resume:
             if run is None:
                 fail("--resume needs --run DIR")
-            changed = [flag for flag, value in (("--config", config_file), ("--wingmen", wingmen), ("--seed", seed)) if value is not None]
+            given = (("--config", config_file), ("--wingmen", wingmen), ("--seed", seed), ("--cpus-per-worker", cpus_per_worker))
+            changed = [flag for flag, value in given if value is not None]
             if changed or overrides:
                 fail(f"--resume continues the run's saved config; drop {', '.join(changed + ['--set'] * bool(overrides))}")
             if not (run / "run.h5").exists():
                 fail(f"--resume: {run} holds no run (no run.h5)")
+            ray_time = _start_ray(address, workers, cpus_per_worker or 1.0)
             trainer = Trainer.resume(run, episodes=episodes)
         else:
             sets = list(overrides)
-            for key, value in (("train.episodes", episodes), ("env.wingmen", wingmen), ("train.seed", seed)):
-                if value is not None:
-                    sets.append(f"{key}={value}")
+            given = (("train.episodes", episodes), ("env.wingmen", wingmen), ("train.seed", seed),
+                     ("distributed.cpus_per_worker", cpus_per_worker))
+            sets += [f"{key}={value}" for key, value in given if value is not None]
             cfg = resolve_algo(load_config(config_file, sets), algo)
+            ray_time = _start_ray(address, workers, cfg.distributed.cpus_per_worker)
             run = run or Path("runs") / f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}"
             trainer = Trainer.create(cfg, run)
+        pool = _make_pool(trainer, workers, address)
     threads = torch_threads()
     total = trainer.cfg.train.episodes
-    console.print(f"training [bold]{trainer.cfg.train.algo}[/] in {run} ({trainer.n_uavs - 1} wingmen, seed {trainer.cfg.train.seed}, {threads} torch threads)")
+    where = "in this process" if pool is None else f"with {workers} Ray workers (Ray up in {ray_time + pool.spawn_time:.1f} s)"
+    console.print(
+        f"training [bold]{trainer.cfg.train.algo}[/] in {run} ({trainer.n_uavs - 1} wingmen, seed {trainer.cfg.train.seed}, "
+        f"{threads} torch threads) {where}"
+    )
 
     stop = {"requested": False}
 
@@ -71,23 +85,29 @@ def train(
 
     previous = signal.signal(signal.SIGINT, on_sigint)
     columns = (
-        TextColumn("episode"), MofNCompleteColumn(), BarColumn(), TextColumn("{task.fields[line]}"),
+        TextColumn("episode"), MofNCompleteColumn(), BarColumn(bar_width=24), TextColumn("{task.fields[line]}"),
         TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
     )
+    bar = Progress(*columns, console=console, auto_refresh=False)
+    task = bar.add_task("train", total=total, completed=trainer.episodes, line="")
+    status = Text("")
+
+    def on_episode(p) -> None:
+        line = f"success {p.success_rate:4.0%} R {p.return_leader:.0f}/{p.return_wingmen:.0f} {p.updates_per_s:.0f} upd/s"
+        bar.update(task, completed=p.episode, line=line)
+        text = f"  {p.env_steps_per_s:.0f} env st/s · replay {p.replay_fill:.0%}"
+        if pool is not None:
+            rates = " ".join(f"{r:.0f}" for r in p.worker_steps_per_s)
+            text += f" · workers {rates} st/s · lag {p.policy_lag:.1f} (v{p.weight_version}) · restarts {p.restarts}"
+        status.plain = text
+
     try:
-        with Progress(*columns, console=console, transient=False, refresh_per_second=4) as bar:
-            task = bar.add_task("train", total=total, completed=trainer.episodes, line="")
-
-            def on_episode(p) -> None:
-                line = (
-                    f"success {p.success_rate:4.0%} R {p.return_leader:.0f}/{p.return_wingmen:.0f} "
-                    f"{p.updates_per_s:.0f} upd/s {p.env_steps_per_s:.0f} st/s"
-                )
-                bar.update(task, completed=p.episode, line=line)
-
-            summary = trainer.run(on_episode=on_episode, should_stop=lambda: stop["requested"])
+        with Live(Group(bar, status), console=console, refresh_per_second=4, transient=False):
+            summary = trainer.run(on_episode=on_episode, should_stop=lambda: stop["requested"], pool=pool)
     finally:
         signal.signal(signal.SIGINT, previous)
+        if pool is not None:
+            pool.shutdown(ray_too=True)
     table = Table(title=f"run {summary.run_dir}", show_header=False)
     table.add_row("episodes", f"{summary.episodes} / {total}")
     table.add_row("success (last 100)", f"{summary.success_rate:.1%}")
@@ -97,3 +117,28 @@ def train(
     Console().print(table)
     if stop["requested"]:
         raise typer.Exit(130)
+
+
+def _start_ray(address: Optional[str], workers: int, cpus_per_worker: float) -> float:
+    """Start or join Ray before the run is touched, so a bad --address changes nothing."""
+    if workers == 0:
+        return 0.0
+    from swarmctl.actors.pool import start_ray
+
+    return start_ray(address, workers, cpus_per_worker)
+
+
+def _make_pool(trainer, workers: int, address: Optional[str]):
+    """The Ray worker pool for `trainer`'s config (None for --workers 0); closes the run on failure."""
+    if workers == 0:
+        return None
+    from swarmctl.actors.pool import WorkerPool
+
+    try:
+        return WorkerPool(trainer.cfg, workers, address=address)
+    except BaseException:
+        trainer.file.close()
+        import ray
+
+        ray.shutdown()
+        raise

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 import torch
 from torch import nn
 
@@ -81,3 +83,13 @@ def actor_head(out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Split an actor stack's output (..., 2A) into mean (..., A) and clamped log_std (..., A)."""
     mean, log_std = out.chunk(2, dim=-1)
     return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+
+def export_weights(net: nn.Module) -> dict[str, np.ndarray]:
+    """`net`'s parameters and buffers as numpy copies (picklable, zero-copy through Ray)."""
+    return {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
+
+
+def import_weights(net: nn.Module, state: dict[str, np.ndarray]) -> None:
+    """Load `export_weights` output into `net` (strict: names and shapes must match)."""
+    net.load_state_dict({k: torch.from_numpy(np.asarray(v)) for k, v in state.items()})

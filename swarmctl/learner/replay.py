@@ -105,6 +105,11 @@ class Replay:
         self.total = committed
         self._flushed_total = committed
 
+    @property
+    def pending(self) -> int:
+        """Rows added since the last flush (lost if the process dies now)."""
+        return self.total - self._flushed_total
+
     def flush_if_due(self, chunk: int) -> None:
         """Flush once `chunk` or more rows were added since the last flush."""
         if self.total - self._flushed_total >= chunk:

@@ -17,7 +17,7 @@ import torch
 from swarmctl.config import SacConfig
 from swarmctl.env.observations import OBS_DIM
 from swarmctl.learner.batch import N_ROLES, RoleBatch
-from swarmctl.learner.nets import StackedMLP, actor_head, squashed_gaussian
+from swarmctl.learner.nets import StackedMLP, actor_head, export_weights, import_weights, squashed_gaussian
 
 ACT_DIM = 2
 
@@ -163,6 +163,14 @@ class SacLearner:
             "gen": self.gen.get_state(),
             "updates": torch.tensor(self.updates),
         }
+
+    def policy_state(self) -> dict[str, np.ndarray]:
+        """The actors' weights as numpy arrays: what rollout workers need to act (a broadcast)."""
+        return export_weights(self.actor)
+
+    def load_policy_state(self, state: dict[str, np.ndarray]) -> None:
+        """Load `policy_state()` output into the actors (critics and optimisers untouched)."""
+        import_weights(self.actor, state)
 
     def load_state_dict(self, state: dict) -> None:
         """Restore `state_dict()` output (strict: shapes must match)."""

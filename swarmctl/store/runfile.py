@@ -111,18 +111,29 @@ class RunFile:
 
     def append_learner(self, columns: Mapping[str, np.ndarray]) -> None:
         """Append rows of learner statistics (one row per logging interval)."""
-        group = self.f["learner"]
+        self.append("learner", columns)
+
+    def append(self, group_name: str, columns: Mapping[str, np.ndarray]) -> None:
+        """Append rows to the 1-D (or n-D) datasets of group `group_name` (created on first use)."""
+        group = self.f.require_group(group_name)
         for name, values in columns.items():
             _append(group, name, np.asarray(values))
         self.f.flush()
 
-    def truncate(self, episodes: int) -> None:
-        """Drop episode and learner rows past the first `episodes` (resume after a crash)."""
-        for group_name in ("episodes", "learner"):
-            group = self.f[group_name]
-            for name in group:
-                if group[name].shape[0] > episodes:
-                    group[name].resize(episodes, axis=0)
+    def rows(self, group_name: str) -> int:
+        """Rows in group `group_name` (the length of its first dataset; 0 if absent)."""
+        group = self.f.get(group_name)
+        return int(next(iter(group.values())).shape[0]) if group is not None and len(group) else 0
+
+    def truncate(self, episodes: int, **groups: int) -> None:
+        """Drop episode and learner rows past the first `episodes`, and rows of any other group
+        past its given count (e.g. fragments=120): resuming an older checkpoint."""
+        limits = {"episodes": episodes, "learner": episodes, **groups}
+        for group_name, keep in limits.items():
+            group = self.f.get(group_name)
+            for name in group if group is not None else ():
+                if group[name].shape[0] > keep:
+                    group[name].resize(keep, axis=0)
         self.f.flush()
 
     def set_counters(self, **values: Any) -> None:

@@ -1,0 +1,226 @@
+"""Ray rollout workers as a pool: start or join Ray, spawn workers, broadcast, collect, restart.
+
+    pool = WorkerPool(cfg, n_workers=2, address=None)       # a local Ray, or join a cluster
+    pool.broadcast(learner.policy_state())                    # one ray.put, version + 1
+    pool.submit(i, explore=False)                             # ask worker i for a fragment
+    for worker, fragment_or_error in pool.collect(timeout=1.0): ...
+    pool.restart(i)                                           # replace a dead/broken worker
+    pool.shutdown()
+
+A worker whose task fails (killed process, exception in its env) is replaced by
+`restart`, which starts a fresh actor (new seed, same slot) and hands it the newest weights
+with its first request.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from dataclasses import dataclass, field
+
+from swarmctl.config import Config
+from swarmctl.errors import SwarmctlError
+
+
+def _check_listening(address: str, timeout: float = 5.0) -> None:
+    """Fail fast (SwarmctlError) if nobody accepts TCP connections at host:port."""
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise SwarmctlError(f"--address must be auto, host:port or ray://host:port, got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as err:
+        raise SwarmctlError(f"--address {address}: nobody listens there ({err.strerror or err})") from None
+
+
+def start_ray(address: str | None, n_workers: int, cpus_per_worker: float) -> float:
+    """Start a local Ray (address None) or join `address`; returns the seconds it took.
+
+    A local Ray gets enough logical CPUs for every worker (at least the machine's cores).
+    """
+    import ray
+
+    t0 = time.perf_counter()
+    if ray.is_initialized():
+        return 0.0
+    os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+    # Ray runs workers at nice 15 by default: next to a busy learner they would starve (the
+    # rollouts stall and the learner waits). A local Ray runs them at the learner's priority.
+    os.environ.setdefault("RAY_worker_niceness", "0")
+    quiet = {"include_dashboard": False, "log_to_driver": False, "logging_level": "ERROR", "configure_logging": True}
+    if address is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        ray.init(num_cpus=max(cores, int(-(-n_workers * cpus_per_worker // 1))), **quiet)
+    else:
+        if address != "auto":
+            _check_listening(address)
+        try:
+            ray.init(address=address, **{k: v for k, v in quiet.items() if k != "include_dashboard"})
+        except (ConnectionError, RuntimeError, ValueError) as err:
+            raise SwarmctlError(f"--address {address}: cannot join a Ray cluster ({str(err).splitlines()[0]})") from None
+    return time.perf_counter() - t0
+
+
+@dataclass
+class WorkerSlot:
+    """One worker position in the pool: its actor, restarts, and rate bookkeeping."""
+
+    index: int
+    actor: object = None
+    incarnation: int = 0
+    pid: int = 0
+    busy: object = None  # the ObjectRef of the request in flight, if any
+    issued_version: int = -1
+    steps: int = 0
+    busy_time: float = 0.0
+    last_lag: int = 0
+    errors: list[str] = field(default_factory=list)
+
+
+class WorkerPool:
+    """`n_workers` Ray actors running `RolloutWorker` for `cfg` (keyword-only address: None for
+    a local Ray, else `auto`, `host:port` or `ray://host:port`)."""
+
+    def __init__(self, cfg: Config, n_workers: int, *, address: str | None = None):
+        import ray
+
+        from swarmctl.actors.worker import RolloutWorker
+
+        self.cfg, self.n = cfg, n_workers
+        d = cfg.distributed
+        self.owns_ray = not ray.is_initialized()  # started (or joined) here: shutdown() disconnects
+        self.startup_time = start_ray(address, n_workers, d.cpus_per_worker)
+        self._cls = ray.remote(num_cpus=d.cpus_per_worker, max_restarts=0)(RolloutWorker)
+        self.slots = [WorkerSlot(i) for i in range(n_workers)]
+        self.version, self._weights = 0, None
+        self.restarts = 0
+        t0 = time.perf_counter()
+        for slot in self.slots:
+            self._spawn(slot)
+        self._await_ready(self.slots)
+        self.spawn_time = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def _spawn(self, slot: WorkerSlot) -> None:
+        slot.actor = self._cls.remote(cfg=self.cfg, worker=slot.index, incarnation=slot.incarnation)
+        slot.busy, slot.issued_version = None, -1
+
+    def _await_ready(self, slots: list[WorkerSlot]) -> None:
+        import ray
+
+        refs = [s.actor.ready.remote() for s in slots]
+        timeout = self.cfg.distributed.start_timeout
+        done, pending = ray.wait(refs, num_returns=len(refs), timeout=timeout)
+        if pending:
+            raise SwarmctlError(
+                f"{len(pending)} of {len(refs)} workers did not start within {timeout:.0f} s "
+                f"(does the cluster have {self.cfg.distributed.cpus_per_worker:g} free CPUs per worker?)"
+            )
+        for slot, ref in zip(slots, refs):
+            try:
+                slot.pid = int(ray.get(ref)["pid"])
+            except ray.exceptions.RayError as err:
+                raise SwarmctlError(f"worker {slot.index} failed to start: {str(err).splitlines()[0]}") from None
+
+    def restart(self, i: int, reason: str) -> None:
+        """Replace worker `i` by a fresh actor (next incarnation); SwarmctlError past max_restarts."""
+        import ray
+
+        slot = self.slots[i]
+        slot.errors.append(reason)
+        self.restarts += 1
+        if self.restarts > self.cfg.distributed.max_restarts:
+            raise SwarmctlError(f"workers failed {self.restarts} times (distributed.max_restarts); last: {reason}")
+        try:
+            ray.kill(slot.actor, no_restart=True)
+        except Exception:  # already gone
+            pass
+        slot.incarnation += 1
+        self._spawn(slot)
+        self._await_ready([slot])
+
+    def shutdown(self, *, ray_too: bool | None = None) -> None:
+        """Kill the workers; then disconnect from (or stop the local) Ray if this pool started
+        it (or if `ray_too`)."""
+        import ray
+
+        if not ray.is_initialized():
+            return
+        for slot in self.slots:
+            try:
+                ray.kill(slot.actor, no_restart=True)
+            except Exception:  # already gone
+                pass
+        if self.owns_ray if ray_too is None else ray_too:
+            ray.shutdown()
+
+    # ------------------------------------------------------------------ data flow
+
+    def broadcast(self, policy_state: dict | None) -> int:
+        """Publish new weights with one `ray.put`; returns the new version number."""
+        import ray
+
+        self.version += 1
+        self._weights = None if policy_state is None else ray.put(policy_state)
+        return self.version
+
+    def evaluate(self, policy_state: dict | None, env_cfg, *, episodes: int, seed: int):
+        """Evaluation episodes (`swarmctl.evaluation.evaluate`) spread over the idle workers; the
+        same records as in-process, whatever the number of workers."""
+        import ray
+
+        from swarmctl.env import EpisodeRecords
+        from swarmctl.evaluation import chunk_plan
+
+        if self.in_flight():
+            raise RuntimeError("evaluate needs idle workers")
+        weights = None if policy_state is None else ray.put(policy_state)
+        refs = [self.slots[k % self.n].actor.evaluate.remote(weights, env_cfg, n, s) for k, (n, s) in enumerate(chunk_plan(episodes, seed))]
+        return EpisodeRecords.concat(ray.get(refs))
+
+    def submit(self, i: int, *, explore: bool) -> None:
+        """Ask idle worker `i` for a fragment, acted with the newest weights."""
+        slot = self.slots[i]
+        slot.busy = slot.actor.sample.remote([self._weights], self.version, explore)
+        slot.issued_version = self.version
+
+    def idle(self) -> list[int]:
+        """Indices of the workers with no request in flight."""
+        return [s.index for s in self.slots if s.busy is None]
+
+    def in_flight(self) -> int:
+        """Requests in flight."""
+        return sum(s.busy is not None for s in self.slots)
+
+    def min_issued_version(self) -> int | None:
+        """The oldest weight version among the requests in flight (None if none)."""
+        versions = [s.issued_version for s in self.slots if s.busy is not None]
+        return min(versions) if versions else None
+
+    def collect(self, timeout: float) -> list[tuple[int, object]]:
+        """Finished requests within `timeout` s: (worker index, Fragment or the error's text)."""
+        import ray
+
+        busy = {s.busy: s for s in self.slots if s.busy is not None}
+        if not busy:
+            return []
+        done, _ = ray.wait(list(busy), num_returns=1, timeout=timeout)
+        if done:  # and whatever else is ready now
+            done, _ = ray.wait(list(busy), num_returns=len(busy), timeout=0)
+        out = []
+        for ref in done:
+            slot = busy[ref]
+            slot.busy = None
+            try:
+                frag = ray.get(ref)
+            except ray.exceptions.RayError as err:
+                out.append((slot.index, f"{type(err).__name__}: {str(err).strip().splitlines()[-1][:200]}"))
+                continue
+            slot.steps += len(frag.transitions.reward)
+            slot.busy_time += frag.env_time + frag.inference_time
+            slot.last_lag = self.version - frag.version
+            out.append((slot.index, frag))
+        return out

@@ -1,0 +1,154 @@
+"""Training with Ray rollout workers on a real local Ray: consistency, weight versions, policy
+lag, worker faults (ray.kill, SIGKILL, an exception in the env)."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from swarmctl.config import load_config
+from swarmctl.store.runfile import RunFile
+from swarmctl.training import Trainer, resolve_algo
+
+ray = pytest.importorskip("ray")
+from swarmctl.actors.pool import WorkerPool  # noqa: E402
+
+SMALL = [
+    "sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32", "env.max_steps=60",
+    "train.checkpoint_every=3", "distributed.fragment_steps=10", "distributed.broadcast_every=5",
+]
+
+
+def cfg_of(episodes=8, algo="masac-ca", *extra):
+    return resolve_algo(load_config(None, SMALL + [f"train.episodes={episodes}", *extra]), algo)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    os.environ.setdefault("RAY_worker_niceness", "0")  # as swarmctl's own local Ray (actors/pool.py)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    yield
+    ray.shutdown()
+
+
+def train(tmp_path, cfg, n_workers=2, on_episode=None, before=None):
+    tr = Trainer.create(cfg, tmp_path / "run")
+    pool = WorkerPool(cfg, n_workers)
+    try:
+        if before is not None:
+            before(pool)
+        summary = tr.run(on_episode=(lambda p: on_episode(p, pool)) if on_episode else None, pool=pool)
+    finally:
+        pool.shutdown()
+    run = RunFile.open(tmp_path / "run" / "run.h5")
+    try:
+        groups = {g: {k: v[...] for k, v in run.f[g].items()} for g in ("episodes", "fragments", "restarts") if g in run.f}
+        groups["counters"] = dict(run.f["counters"].attrs)
+        groups["committed"] = int(run.f["replay"].attrs["committed"])
+    finally:
+        run.close()
+    return summary, groups
+
+
+def assert_consistent(g: dict, episodes: int) -> None:
+    eps, frags, c = g["episodes"], g["fragments"], g["counters"]
+    np.testing.assert_array_equal(eps["episode"], np.arange(episodes))  # each episode once, in order
+    assert c["episodes"] == episodes
+    # fragments: every one inserted once, none lost: their sizes add up to the env steps and the replay
+    assert frags["transitions"].sum() == c["env_steps"] == c["transitions"] == g["committed"]
+    assert frags["episodes"].sum() == episodes
+    keys = set(zip(frags["worker"].tolist(), frags["incarnation"].tolist(), frags["seq"].tolist()))
+    assert len(keys) == len(frags["seq"])  # no duplicates
+    for w, inc in {(w, i) for w, i, _ in keys}:
+        seqs = sorted(s for ww, ii, s in keys if (ww, ii) == (w, inc))
+        assert seqs == list(range(len(seqs)))  # within an incarnation, no gaps
+    # the ratio holds: one update per transition once learning started (32), less what is still owed
+    before_learning = c["transitions"] - c["updates"] - c["credit"]
+    assert 0 <= before_learning < 32
+
+
+def test_two_workers_write_a_consistent_run(tmp_path):
+    summary, g = train(tmp_path, cfg_of(8))
+    assert summary.episodes == 8
+    assert_consistent(g, 8)
+    frags = g["fragments"]
+    assert set(frags["worker"].tolist()) == {0, 1}  # both workers contributed
+    assert frags["version"].max() > 1  # weights were broadcast and picked up
+    for w in (0, 1):  # a worker's weights only move forward
+        v = frags["version"][frags["worker"] == w]
+        assert np.all(np.diff(v) >= 0)
+    assert np.all(frags["lag"] >= 0) and frags["lag"].max() <= 8
+    assert g["counters"]["restarts"] == 0 and "restarts" not in g
+
+
+def test_policy_lag_bound_holds(tmp_path):
+    _, g = train(tmp_path, cfg_of(6, "masac-ca", "distributed.max_policy_lag=1", "distributed.broadcast_every=2"))
+    assert g["fragments"]["lag"].max() <= 1
+    assert g["fragments"]["version"].max() > 3
+
+
+def test_killed_workers_are_replaced_and_training_finishes(tmp_path):
+    killed = []
+
+    def chaos(progress, pool):
+        if progress.episode >= 2 and not killed:
+            killed.append("ray.kill")
+            ray.kill(pool.slots[0].actor, no_restart=False)
+        elif progress.episode >= 5 and len(killed) == 1:
+            killed.append("SIGKILL")
+            os.kill(pool.slots[1].pid, signal.SIGKILL)
+
+    summary, g = train(tmp_path, cfg_of(10), on_episode=chaos)
+    assert killed == ["ray.kill", "SIGKILL"]
+    assert summary.episodes == 10
+    assert_consistent(g, 10)
+    assert g["counters"]["restarts"] == 2
+    assert sorted(g["restarts"]["worker"].tolist()) == [0, 1]
+    # replaced workers came back as new incarnations, resynced to the newest weights
+    frags = g["fragments"]
+    for w in (0, 1):
+        late = frags["incarnation"][frags["worker"] == w]
+        assert late.max() == 1
+
+
+def test_an_exception_in_a_workers_env_restarts_it(tmp_path):
+    summary, g = train(tmp_path, cfg_of(5), before=lambda pool: ray.get(pool.slots[1].actor.fail_next.remote()))
+    assert summary.episodes == 5
+    assert g["counters"]["restarts"] == 1
+    assert b"fault injected" in g["restarts"]["reason"][0]
+    assert_consistent(g, 5)
+
+
+@pytest.mark.parametrize("algo", ["random", "maddpg"])
+def test_other_algorithms_run_on_workers(tmp_path, algo):
+    summary, g = train(tmp_path, cfg_of(4, algo), n_workers=1)
+    assert summary.episodes == 4
+    np.testing.assert_array_equal(g["episodes"]["episode"], np.arange(4))
+    assert (g["counters"]["updates"] > 0) == (algo != "random")
+
+
+def test_parallel_evaluation_matches_in_process(tmp_path):
+    from dataclasses import replace
+
+    from swarmctl.evaluation import evaluate
+    from swarmctl.training import make_learner
+
+    cfg = cfg_of(2)
+    learner = make_learner(cfg, 2)
+    env_cfg = replace(cfg.env, dt=0.5)
+    here = evaluate(lambda obs: learner.act(obs, deterministic=True), env_cfg, cfg.reward, episodes=60, seed=3)
+    rand_here = evaluate(None, env_cfg, cfg.reward, episodes=60, seed=3)
+    pool = WorkerPool(cfg, 2)
+    try:
+        there = pool.evaluate(learner.policy_state(), env_cfg, episodes=60, seed=3)
+        rand_there = pool.evaluate(None, env_cfg, episodes=60, seed=3)
+    finally:
+        pool.shutdown()
+    assert len(there) == 60
+    for a, b in ((here, there), (rand_here, rand_there)):
+        for name in a._fields:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert not np.array_equal(here.steps, rand_here.steps)

@@ -1,0 +1,130 @@
+"""`swarmctl train --workers N` through the real CLI in subprocesses: a `ray start --head`
+cluster joined with --address, SIGINT and SIGKILL of the driver with --resume, bad input."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmctl.store.checkpoints import load_checkpoint
+from swarmctl.store.runfile import RunFile
+
+pytest.importorskip("ray")
+
+SMALL = [
+    "sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32", "env.max_steps=60",
+    "train.checkpoint_every=2", "distributed.fragment_steps=10",
+]
+SETS = [x for s in SMALL for x in ("--set", s)]
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "RAY_worker_niceness": "0"}
+
+
+def swarmctl(*args, timeout=300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "swarmctl", "train", *args], capture_output=True, text=True, timeout=timeout, env=ENV)
+
+
+def episodes_of(run_dir: Path) -> dict:
+    run = RunFile.open(run_dir / "run.h5")
+    try:
+        return {**run.episodes(), "_counters": dict(run.f["counters"].attrs)}
+    finally:
+        run.close()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def assert_one_line_error(result, needle: str) -> None:
+    assert result.returncode == 2, (result.returncode, result.stderr[-2000:])
+    lines = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and needle in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_bad_worker_flags_are_one_line_errors_and_touch_nothing(tmp_path):
+    run = tmp_path / "run"
+    assert_one_line_error(swarmctl("--workers", "-1", "--run", str(run)), "--workers")
+    assert_one_line_error(swarmctl("--workers", "2", "--cpus-per-worker", "0", "--run", str(run)), "--cpus-per-worker")
+    assert_one_line_error(swarmctl("--workers", "0", "--address", "auto", "--run", str(run)), "--address")
+    t0 = time.perf_counter()
+    port = free_port()  # nobody listens there
+    assert_one_line_error(swarmctl("--workers", "2", "--address", f"127.0.0.1:{port}", "--run", str(run), timeout=60), "nobody listens")
+    assert_one_line_error(swarmctl("--workers", "2", "--address", "no-port-here", "--run", str(run), timeout=60), "--address")
+    assert time.perf_counter() - t0 < 60  # bounded, no hang
+    assert not run.exists()
+
+
+def test_address_joins_a_ray_start_head_cluster(tmp_path):
+    ray_bin = shutil.which("ray") or str(Path(sys.executable).with_name("ray"))
+    port = free_port()
+    start = subprocess.run(
+        [ray_bin, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
+        capture_output=True, text=True, timeout=120, env=ENV,
+    )
+    assert start.returncode == 0, start.stderr[-2000:]
+    try:
+        run = tmp_path / "run"
+        result = swarmctl("--workers", "2", "--address", f"127.0.0.1:{port}", "--episodes", "4", "--run", str(run), *SETS)
+        assert result.returncode == 0, result.stderr[-3000:]
+        eps = episodes_of(run)
+        np.testing.assert_array_equal(eps["episode"], np.arange(4))
+        assert eps["_counters"]["fragments"] > 0
+    finally:
+        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120, env=ENV)
+
+
+def _start_and_wait(run: Path, episodes: int, at_least: int) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "swarmctl", "train", "--workers", "2", "--episodes", str(episodes), "--run", str(run), *SETS]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV)
+    ck = run / "checkpoints" / "latest.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if ck.exists():
+            try:
+                if load_checkpoint(ck)["counters"]["episodes"] >= at_least:
+                    break
+            except Exception:  # being replaced right now
+                pass
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.stderr.read()[-2000:]
+    return proc
+
+
+def test_sigint_stops_cleanly_and_resume_finishes(tmp_path):
+    run = tmp_path / "run"
+    proc = _start_and_wait(run, 400, at_least=3)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err
+    done = episodes_of(run)
+    n = len(done["episode"])
+    assert 3 <= n < 400 and load_checkpoint(run / "checkpoints" / "latest.pt")["counters"]["episodes"] == n
+    result = swarmctl("--resume", "--run", str(run), "--workers", "2", "--episodes", str(n + 3))
+    assert result.returncode == 0, result.stderr[-2000:]
+    np.testing.assert_array_equal(episodes_of(run)["episode"], np.arange(n + 3))
+
+
+def test_killed_learner_resumes_with_every_episode_once(tmp_path):
+    run = tmp_path / "run"
+    proc = _start_and_wait(run, 400, at_least=4)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    ck = load_checkpoint(run / "checkpoints" / "latest.pt")["counters"]
+    result = swarmctl("--resume", "--run", str(run), "--workers", "2", "--episodes", str(ck["episodes"] + 3))
+    assert result.returncode == 0, result.stderr[-2000:]
+    eps = episodes_of(run)
+    np.testing.assert_array_equal(eps["episode"], np.arange(ck["episodes"] + 3))  # none lost, none twice
+    assert eps["_counters"]["transitions"] >= ck["transitions"]
