@@ -37,22 +37,65 @@ def run_chunk(act: Act | None, env_cfg: EnvConfig, reward_cfg: RewardConfig, n: 
     act: obs (n, N, 10) float32 -> actions (n, N, 2) in [-1, 1]; None for the random policy
     (uniform actions seeded by `seed`). Records come in env order.
     """
+    return _roll(act, env_cfg, reward_cfg, n, seed, 0)[0]
+
+
+def trace_first(act: Act | None, env_cfg: EnvConfig, reward_cfg: RewardConfig, *, episodes: int, seed: int, keep: int) -> dict[str, np.ndarray]:
+    """The trajectories of the first `keep` episodes of `evaluate(act, ..., episodes, seed)`.
+
+    Returns pos (T+1, k, N, 2) m, heading (T+1, k, N) rad, speed (T+1, k, N) m/s, alive (not lost) and
+    arrived (T+1, k, N) bool, goal (T+1, k, 2) m, obstacles (T+1, k, M, 2) m, radius (k, M) m,
+    dt (s); row 0 is the start, T the longest of the k episodes (later rows repeat the end).
+    """
+    n, chunk_seed = chunk_plan(episodes, seed)[0]
+    return _roll(act, env_cfg, reward_cfg, n, chunk_seed, min(keep, n))[1]
+
+
+def _roll(act, env_cfg, reward_cfg, n, seed, keep):
     if act is None:
         from swarmctl.actors.rollout import RandomPolicy
 
         act = RandomPolicy(np.random.default_rng(seed))
     env = SwarmEnv(env_cfg, reward_cfg, n_envs=n, seed=seed, auto_reset=False)
-    obs, parts = env.reset(), []
+    obs, parts, frames = env.reset(), [], []
+
+    def snap() -> None:
+        frames.append({k: np.array(getattr(env, k)[:keep]) for k in ("pos", "heading", "speed", "alive", "arrived", "goal", "obst_pos")})
+
+    frames_done = False
+    if keep:
+        snap()
     while not env.done.all():
         res = env.step(act(obs))
         obs = res.next_obs
         if res.episodes is not None:
             parts.append(res.episodes)
+        if keep and (not env.done[:keep].all() or not frames_done):
+            frames_done = env.done[:keep].all()
+            snap()
     rec = EpisodeRecords.concat(parts)
     order = np.argsort(rec.env, kind="stable")
-    return type(rec)(*(np.asarray(field)[order] for field in rec))
+    rec = type(rec)(*(np.asarray(field)[order] for field in rec))
+    trace = None
+    if keep:
+        trace = {k: np.stack([f[k] for f in frames]) for k in frames[0]}
+        trace["obstacles"] = trace.pop("obst_pos")
+        trace["radius"] = np.array(env.obst_radius[:keep])
+        trace["dt"] = np.float64(env_cfg.dt)
+    return rec, trace
 
 
 def evaluate(act: Act | None, env_cfg: EnvConfig, reward_cfg: RewardConfig, *, episodes: int, seed: int) -> EpisodeRecords:
     """`episodes` evaluation episodes in this process (see `chunk_plan`)."""
-    return EpisodeRecords.concat([run_chunk(act, env_cfg, reward_cfg, n, s) for n, s in chunk_plan(episodes, seed)])
+    return evaluate_traced(act, env_cfg, reward_cfg, episodes=episodes, seed=seed, keep=0)[0]
+
+
+def evaluate_traced(act: Act | None, env_cfg: EnvConfig, reward_cfg: RewardConfig, *, episodes: int, seed: int,
+                    keep: int) -> tuple[EpisodeRecords, dict | None]:
+    """`evaluate` plus the trajectories of its first `keep` episodes (see `trace_first`)."""
+    parts, trace = [], None
+    for i, (n, s) in enumerate(chunk_plan(episodes, seed)):
+        rec, tr = _roll(act, env_cfg, reward_cfg, n, s, min(keep, n) if i == 0 else 0)
+        parts.append(rec)
+        trace = tr if i == 0 else trace
+    return EpisodeRecords.concat(parts), trace

@@ -42,3 +42,16 @@ def test_learner_benchmark_quick_prints_json_contract():
     assert out["torch_threads"] >= 1 and out["batch_size"] == 128 and out["repeats"] == 2
     assert out["statistic"] == "median" and out["quick"] is True and "machine" in out
     assert [(r["wingmen"], r["naive_agents"]) for r in out["results"]] == [(1, 2), (4, 5)]
+
+
+def test_distributed_benchmark_quick_prints_json_contract():
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "distributed.py"), "--json", "--quick", "--budget", "1"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT, env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for key in ("updates_per_s", "env_steps_per_s", "learner_ratio"):
+        assert set(out[key]) == {"0", "1", "2"} and all(v > 0 for v in out[key].values()), key
+    assert out["learner_ratio"]["0"] == 1.0
+    assert out["ray_startup_s"] > 0 and set(out["workers_startup_s"]) == {"1", "2"}

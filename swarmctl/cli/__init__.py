@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from swarmctl import __version__
-from swarmctl.cli import config_cmd, train_cmd
+from swarmctl.cli import config_cmd, eval_cmd, export_cmd, train_cmd
 
 app = typer.Typer(
     name="swarmctl",
@@ -15,6 +15,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.command("train")(train_cmd.train)
+app.command("eval")(eval_cmd.eval_)
+app.command("export")(export_cmd.export)
 app.command("config")(config_cmd.config)
 
 

@@ -73,6 +73,10 @@ class RunFile:
             # readers do not lock, so a live run can be inspected while training writes it
             f = h5py.File(path, mode, locking=False) if mode == "r" else h5py.File(path, mode)
         except OSError as err:
+            if mode != "r" and "permission denied" in str(err).lower():
+                raise SwarmctlError(f"{path} cannot be written (permission denied)") from None
+            if mode != "r" and "lock" in str(err).lower():
+                raise SwarmctlError(f"{path} is open for writing by another process (is a training still running?)") from None
             raise SwarmctlError(f"{path} is not a readable HDF5 file ({err.__class__.__name__}: {err})") from None
         fmt = f.attrs.get("format")
         if fmt != FORMAT:

@@ -1,0 +1,109 @@
+"""`swarmctl eval`: Monte Carlo evaluation and obstacle-density sweeps, a Table 4-shaped table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from swarmctl.cli.common import fail, user_errors
+
+console = Console(stderr=True)
+SCENARIOS = ("paper", "random")
+
+
+def eval_(
+    run: Optional[Path] = typer.Option(None, "--run", help="Run folder whose policy to evaluate."),
+    policy: Optional[str] = typer.Option(None, "--policy", help="`random` evaluates the random policy instead of a run."),
+    episodes: int = typer.Option(100, "--episodes", help="Episodes per cell."),
+    obstacles: str = typer.Option("1", "--obstacles", help="Obstacle counts: 3, 1,3,5 or 1..10."),
+    wingmen: Optional[str] = typer.Option(None, "--wingmen", help="Wingmen counts, same syntax (default: the run's)."),
+    dt: float = typer.Option(0.1, "--dt", help="Time step in s (the paper tests at 0.1)."),
+    seed: int = typer.Option(12345, "--seed", help="Seed of the evaluation episodes."),
+    scenario: Optional[str] = typer.Option(None, "--scenario", help="paper or random (default: the run's)."),
+    perturb_goal: bool = typer.Option(False, "--perturb-goal", help="Perturb the goal in frames 80-180 (robustness test)."),
+    checkpoint: str = typer.Option("latest", "--checkpoint", help="latest or best."),
+    workers: int = typer.Option(0, "--workers", help="Ray workers to spread the episodes over (0: this process)."),
+    label: Optional[str] = typer.Option(None, "--label", help="Name under /eval in run.h5 (default from the options)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the results as a JSON list."),
+) -> None:
+    """Evaluate a trained policy (deterministic) on a grid of wingmen x obstacle counts."""
+    from swarmctl.policy import load_policy, random_policy
+    from swarmctl.sweep import evaluate_grid, grid, parse_counts
+
+    if (run is None) == (policy is None):
+        fail("give exactly one of --run DIR and --policy random")
+    if policy is not None and policy != "random":
+        fail(f"--policy must be 'random', got {policy!r}")
+    if episodes < 1:
+        fail(f"--episodes must be >= 1, got {episodes}")
+    if not dt > 0 or dt > 10:
+        fail(f"--dt must be in (0, 10] s, got {dt:g}")
+    if scenario is not None and scenario not in SCENARIOS:
+        fail(f"--scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
+    if workers < 0:
+        fail(f"--workers must be >= 0, got {workers}")
+    with user_errors():
+        pol = load_policy(run, checkpoint) if run is not None else random_policy()
+        ks = parse_counts(wingmen, "--wingmen", minimum=1) if wingmen else [pol.cfg.env.wingmen]
+        ms = parse_counts(obstacles, "--obstacles", minimum=0)
+        cells = grid(ks, ms)
+        if run is not None:
+            _check_writable(run)
+        pool = None
+        if workers:
+            from swarmctl.actors.pool import WorkerPool
+
+            pool = WorkerPool(pol.cfg, workers)
+        try:
+            with console.status(f"evaluating {len(cells)} cells x {episodes} episodes") as status:
+                done = []
+
+                def on_cell(res) -> None:
+                    done.append(res)
+                    status.update(f"evaluating: {len(done)}/{len(cells)} cells done")
+
+                results = evaluate_grid(pol, cells, episodes=episodes, seed=seed, dt=dt, scenario=scenario,
+                                        perturb_goal=perturb_goal, pool=pool, on_cell=on_cell)
+        finally:
+            if pool is not None:
+                pool.shutdown(ray_too=True)
+        if run is not None:
+            from swarmctl.store.evalstore import save_eval
+
+            name = label or f"dt{dt:g}-{scenario or pol.cfg.env.scenario}-seed{seed}{'-perturb' if perturb_goal else ''}-{checkpoint}"
+            attrs = {"policy": pol.algo, "checkpoint": checkpoint, "source": pol.source, "dt": dt, "seed": seed,
+                     "scenario": scenario or pol.cfg.env.scenario, "perturb_goal": perturb_goal, "episodes": episodes,
+                     "episodes_trained": pol.episodes_trained}
+            save_eval(run / "run.h5", name, results, attrs)
+    summaries = [r.summary() for r in results]
+    if as_json:
+        typer.echo(json.dumps(summaries))
+        return
+    Console().print(table_of(summaries, title=f"{pol.algo} ({pol.source}), dt {dt:g} s, seed {seed}"))
+
+
+def table_of(summaries: list[dict], title: str) -> Table:
+    """Table 4's layout: one row per (wingmen, obstacles) cell."""
+    table = Table(title=title)
+    for col in ("K", "M", "n", "MSR", "FKR", "FKR_L", "J_T", "J_S m", "J_C", "J_CN", "J_A"):
+        table.add_column(col, justify="right")
+    table.caption = "K wingmen, M obstacles, n episodes; FKR_L: FKR by leader distance; J_T steps"
+    for s in summaries:
+        table.add_row(
+            str(s["wingmen"]), str(s["obstacles"]), str(s["episodes"]), f"{s['msr']:.1%}", f"{s['fkr']:.1%}",
+            f"{s['fkr_leader_distance']:.1%}", f"{s['duration']:.1f}", f"{s['path_length']:.0f}", f"{s['energy']:.1f}",
+            str(s["collisions"]), f"{s['abruptness']:.2f}",
+        )
+    return table
+
+
+def _check_writable(run: Path) -> None:
+    """Fail before any work if run.h5 cannot take the results (missing, damaged, locked, read-only)."""
+    from swarmctl.store.runfile import RunFile
+
+    RunFile.open(run / "run.h5", mode="r+").close()

@@ -1,0 +1,33 @@
+"""`swarmctl export`: the leader and wingman actors as standalone, self-verified model files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from swarmctl.cli.common import user_errors
+
+
+def export(
+    run: Path = typer.Option(..., "--run", help="Run folder whose policy to export."),
+    fmt: str = typer.Option("onnx", "--format", help="onnx, torchscript or safetensors."),
+    out: Path = typer.Option(..., "--out", help="Folder for leader.*, wingman.* and policy.json."),
+    checkpoint: str = typer.Option("latest", "--checkpoint", help="latest or best."),
+) -> None:
+    """Export the deterministic actors (obs [batch, 10] -> action [batch, 2] in [-1, 1])."""
+    from swarmctl.export import FORMATS, TOLERANCE, export_policy
+    from swarmctl.policy import load_policy
+
+    with user_errors():
+        if fmt not in FORMATS:  # before loading anything
+            from swarmctl.errors import SwarmctlError
+
+            raise SwarmctlError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        files = export_policy(load_policy(run, checkpoint), fmt, out)
+    table = Table(title=f"exported {fmt} from {run} ({checkpoint}); verified within {TOLERANCE:g}", show_header=False)
+    for role, path in files.items():
+        table.add_row(role, str(path), f"{path.stat().st_size / 1024:.0f} KiB")
+    Console().print(table)

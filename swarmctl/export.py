@@ -1,0 +1,179 @@
+"""Standalone deterministic actors for deployment: ONNX, TorchScript or safetensors.
+
+    files = export_policy(load_policy(Path("runs/masac-ca-1")), "onnx", Path("out/"))
+
+Each role (leader, wingman) becomes one model: input `obs` [batch, 10] float32 (the env's
+observation vector as that UAV receives it, normalised as `policy.json` describes), output
+`action` [batch, 2] float32 in [-1, 1] (tanh of the actor's mean: the deterministic
+policy). Export verifies itself: the exported model, loaded by its own runtime, must match
+the PyTorch actor within `TOLERANCE` on random observations.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from swarmctl import __version__
+from swarmctl.config import to_toml
+from swarmctl.env.observations import LEADER_FIELDS, OBS_BOUND, OBS_DIM, WINGMAN_FIELDS
+from swarmctl.errors import SwarmctlError
+
+FORMATS = ("onnx", "torchscript", "safetensors")
+SUFFIX = {"onnx": ".onnx", "torchscript": ".pt", "safetensors": ".safetensors"}
+ROLES = ("leader", "wingman")
+TOLERANCE = 1e-5
+
+
+class RoleActor(nn.Module):
+    """One role's deterministic actor: obs (B, 10) -> tanh(mean) (B, 2)."""
+
+    def __init__(self, weights: list[torch.Tensor], biases: list[torch.Tensor], act_dim: int = 2):
+        super().__init__()
+        layers: list[nn.Module] = []
+        for i, (w, b) in enumerate(zip(weights, biases)):
+            last = i == len(weights) - 1
+            w, b = (w[:, :act_dim], b[..., :act_dim]) if last else (w, b)  # SAC: keep the mean half
+            lin = nn.Linear(w.shape[0], w.shape[1])
+            with torch.no_grad():
+                lin.weight.copy_(w.T)
+                lin.bias.copy_(b.reshape(-1))
+            layers += [lin] if last else [lin, nn.ReLU()]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(obs))
+
+
+def role_actors(learner) -> dict[str, RoleActor]:
+    """{"leader": ..., "wingman": ...} from a SacLearner or MaddpgLearner (members 0 and 1)."""
+    stack = learner.actor
+    out = {}
+    for r, role in enumerate(ROLES):
+        ws = [w.detach()[r].float() for w in stack.weights]
+        bs = [b.detach()[r].float() for b in stack.biases]
+        out[role] = RoleActor(ws, bs).eval()
+    return out
+
+
+def _reference(learner, role: str, obs: np.ndarray) -> np.ndarray:
+    """The library's own deterministic actions for `obs` (B, 10) as that role."""
+    n = len(obs)
+    full = np.zeros((n, 2, OBS_DIM), dtype=np.float32)
+    full[:, 0 if role == "leader" else 1] = obs
+    return learner.act(full, deterministic=True)[:, 0 if role == "leader" else 1]
+
+
+def _save(model: RoleActor, fmt: str, path: Path) -> None:
+    example = torch.zeros(1, OBS_DIM)
+    if fmt == "onnx":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(model, (example,), str(path), input_names=["obs"], output_names=["action"],
+                              dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}}, opset_version=17, dynamo=False)
+    elif fmt == "torchscript":
+        torch.jit.save(torch.jit.trace(model, example), str(path))
+    else:
+        from safetensors.torch import save_file
+
+        save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(path))
+
+
+def run_exported(fmt: str, path: Path, obs: np.ndarray) -> np.ndarray:
+    """Actions (B, 2) of the exported model at `path`, run by its own runtime (onnxruntime,
+    torch.jit, or numpy on the safetensors weights)."""
+    obs = np.ascontiguousarray(obs, dtype=np.float32)
+    if fmt == "onnx":
+        import onnxruntime as ort
+
+        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        return sess.run(["action"], {"obs": obs})[0]
+    if fmt == "torchscript":
+        model = torch.jit.load(str(path))
+        with torch.no_grad():
+            return model(torch.from_numpy(obs)).numpy()
+    from safetensors.numpy import load_file
+
+    tensors = load_file(str(path))
+    n_layers = len([k for k in tensors if k.endswith(".weight")])
+    x = obs
+    for i in range(n_layers):  # nn.Sequential indices: Linear at 0, 2, 4 ... (ReLU between)
+        x = x @ tensors[f"net.{2 * i}.weight"].T + tensors[f"net.{2 * i}.bias"]
+        x = np.maximum(x, 0.0) if i < n_layers - 1 else x
+    return np.tanh(x)
+
+
+def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
+    """What `policy.json` holds: roles, observation layout and normalisation, action scaling."""
+    cfg = policy.cfg
+    env = cfg.env
+    text = to_toml(cfg)
+
+    def speed(limits) -> dict:
+        return {"v_min_m_s": limits.speed_min, "v_max_m_s": limits.speed_max}
+
+    return {
+        "format": "swarmctl-policy-1", "swarmctl_version": __version__, "algo": policy.algo,
+        "checkpoint": policy.source, "episodes_trained": policy.episodes_trained,
+        "config_sha256": hashlib.sha256(text.encode()).hexdigest(), "model_format": fmt, "files": files,
+        "input": {"name": "obs", "shape": ["batch", OBS_DIM], "dtype": "float32"},
+        "output": {"name": "action", "shape": ["batch", 2], "dtype": "float32", "range": [-1.0, 1.0],
+                   "deterministic": "tanh of the actor's mean"},
+        "observation": {
+            "leader": list(LEADER_FIELDS), "wingman": list(WINGMAN_FIELDS),
+            "normalisation": {
+                "x": f"2 x / {env.width} - 1 (m)", "y": f"2 y / {env.height} - 1 (m)",
+                "heading": "psi / pi (psi in (-pi, pi], rad)", "speed": "2 (v - v_min) / (v_max - v_min) - 1 (the role's range)",
+                "goal_x, goal_y, obstacle_x, obstacle_y, leader_x, leader_y": "as x, y",
+                "of, win": "0 or 1 (leader only: inside 2 R_O of the nearest zone; arrived)",
+                "clip": [-OBS_BOUND, OBS_BOUND],
+            },
+            "speed_ranges": {"leader": speed(env.leader), "wingman": speed(env.wingman)},
+        },
+        "action": {
+            "layout": ["acceleration", "turn_rate"],
+            "scaling": {
+                role: {"acceleration_m_s2": lim.accel_max, "turn_rate_rad_s": lim.turn_rate_max}
+                for role, lim in (("leader", env.leader), ("wingman", env.wingman))
+            },
+            "physical": "u = action[0] * acceleration_m_s2, omega = action[1] * turn_rate_rad_s",
+        },
+        "dt_s": {"train": env.dt, "paper_test": env.eval_dt},
+    }
+
+
+def export_policy(policy, fmt: str, out: Path, *, samples: int = 1024, seed: int = 0) -> dict[str, Path]:
+    """Write the role models and policy.json to `out`; verify each against the PyTorch actor.
+
+    Returns {"leader": path, "wingman": path, "manifest": path}. SwarmctlError for an unknown
+    format, a random policy, an unwritable folder or a failed verification."""
+    if fmt not in FORMATS:
+        raise SwarmctlError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if policy.learner is None:
+        raise SwarmctlError("the random policy has no networks to export")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".swarmctl-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise SwarmctlError(f"--out {out}: cannot write there ({err.strerror or err})") from None
+    obs = np.random.default_rng(seed).uniform(-1.0, 1.0, (samples, OBS_DIM)).astype(np.float32)
+    files: dict[str, Path] = {}
+    for role, model in role_actors(policy.learner).items():
+        path = out / f"{role}{SUFFIX[fmt]}"
+        _save(model, fmt, path)
+        err = float(np.abs(run_exported(fmt, path, obs) - _reference(policy.learner, role, obs)).max())
+        if not err <= TOLERANCE:
+            raise SwarmctlError(f"exported {role} model differs from the PyTorch actor by {err:.2e} (> {TOLERANCE:g})")
+        files[role] = path
+    manifest = out / "policy.json"
+    manifest.write_text(json.dumps(policy_manifest(policy, fmt, {r: p.name for r, p in files.items()}), indent=2) + "\n")
+    files["manifest"] = manifest
+    return files

@@ -1,0 +1,81 @@
+"""A trained policy loaded from a run directory, for evaluation and export.
+
+    policy = load_policy(Path("runs/masac-ca-1"), which="latest")
+    actions = policy.act(obs)          # obs (n, N, 10) float32 -> (n, N, 2) in [-1, 1], deterministic
+
+Any number of wingmen works: column 0 of the UAV axis is the leader, the rest share the
+wingman actor.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmctl.config import Config, config_from_dict
+from swarmctl.errors import SwarmctlError
+
+CHECKPOINTS = ("latest", "best")
+
+
+@dataclass
+class LoadedPolicy:
+    """The run's config, its learner (None for the random policy) and where it came from."""
+
+    cfg: Config
+    learner: object | None
+    source: str  # the checkpoint file, or "random"
+    episodes_trained: int
+
+    @property
+    def algo(self) -> str:
+        """The run's algorithm."""
+        return self.cfg.train.algo
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic actions (n, N, 2) in [-1, 1] for obs (n, N, 10)."""
+        return self.learner.act(obs, deterministic=True)
+
+    def actor_fn(self):
+        """`act`, or None for the random policy (as `swarmctl.evaluation` expects)."""
+        return None if self.learner is None else self.act
+
+    def policy_state(self) -> dict | None:
+        """The actors' weights (for Ray workers), None for the random policy."""
+        return None if self.learner is None else self.learner.policy_state()
+
+
+def load_policy(run_dir: Path, which: str = "latest") -> LoadedPolicy:
+    """The policy of run `run_dir` from checkpoint `which` (`latest` or `best`).
+
+    SwarmctlError (one line) if the folder, run or checkpoint is missing or damaged."""
+    from swarmctl.store.checkpoints import load_checkpoint
+    from swarmctl.training import make_learner
+
+    if which not in CHECKPOINTS:
+        raise SwarmctlError(f"--checkpoint must be one of {', '.join(CHECKPOINTS)}, got {which!r}")
+    if not run_dir.is_dir():
+        raise SwarmctlError(f"run folder {run_dir} does not exist")
+    path = run_dir / "checkpoints" / f"{which}.pt"
+    if not path.is_file():
+        raise SwarmctlError(f"{run_dir} has no checkpoint ({path.name} missing)")
+    ck = load_checkpoint(path)
+    try:
+        cfg = config_from_dict(tomllib.loads(ck["meta"]["config_toml"]))
+        learner = make_learner(cfg, int(ck["meta"]["n_uavs"]))
+        if learner is not None:
+            learner.load_state_dict(ck["learner"])
+    except (KeyError, RuntimeError, tomllib.TOMLDecodeError, ValueError) as err:
+        raise SwarmctlError(f"checkpoint {path} does not match its config ({type(err).__name__})") from None
+    return LoadedPolicy(cfg, learner, str(path), int(ck["counters"]["episodes"]))
+
+
+def random_policy(cfg: Config | None = None) -> LoadedPolicy:
+    """The uniform random policy (the paper's random baseline) on `cfg` (default config)."""
+    from dataclasses import replace
+
+    cfg = cfg or Config()
+    return LoadedPolicy(replace(cfg, train=replace(cfg.train, algo="random")), None, "random", 0)

@@ -1,0 +1,77 @@
+"""Evaluation results in run.h5: `/eval/<label>/` (docs/run-format.md).
+
+    save_eval(run_dir / "run.h5", label, results, attrs)
+    evals = load_evals(run_file)       # {label: {"attrs": {...}, "cells": [summary, ...]}}
+
+Layout: `/eval/<label>` attributes (policy, checkpoint, dt, seed, scenario, perturb_goal,
+episodes, created) and a `summary_json` attribute (the list `swarmctl eval --json` prints);
+one subgroup per cell `w<K>-o<M>` with the cell's summary as attributes, its episode
+records as datasets (one row per episode) and, for the first few episodes, `trajectory/`
+(see `swarmctl.evaluation.trace_first`). Writing goes to a temporary group that replaces
+the old one only when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from swarmctl.errors import SwarmctlError
+from swarmctl.store.runfile import RunFile
+
+
+def cell_name(wingmen: int, obstacles: int) -> str:
+    """The subgroup name of a cell."""
+    return f"w{wingmen}-o{obstacles}"
+
+
+def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> None:
+    """Write (or replace) `/eval/<label>` of the run file at `path`."""
+    from swarmctl.sweep import records_columns
+
+    if not label or "/" in label or label.startswith("."):
+        raise SwarmctlError(f"--label {label!r}: must be a non-empty name without '/'")
+    run = RunFile.open(path, mode="r+")
+    try:
+        group = run.f.require_group("eval")
+        tmp = f".tmp-{label}"
+        if tmp in group:
+            del group[tmp]
+        g = group.create_group(tmp)
+        for key, value in {**attrs, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}.items():
+            g.attrs[key] = value
+        g.attrs["summary_json"] = json.dumps([r.summary() for r in results])
+        for r in results:
+            c = g.create_group(cell_name(r.wingmen, r.obstacles))
+            for key, value in r.summary().items():
+                c.attrs[key] = value
+            for name, col in records_columns(r.records).items():
+                c.create_dataset(name, data=col)
+            trace = r.trace
+            if trace is not None:
+                t = c.create_group("trajectory")
+                for name, arr in trace.items():
+                    t.create_dataset(name, data=np.asarray(arr))
+        run.f.flush()
+        if label in group:
+            del group[label]
+        group.move(tmp, label)
+        run.f.flush()
+    finally:
+        run.close()
+
+
+def load_evals(f: h5py.File) -> dict[str, dict]:
+    """Every stored evaluation of an open run file: {label: {"attrs": ..., "cells": [summary]}}."""
+    out = {}
+    for label, g in f.get("eval", {}).items():
+        if label.startswith(".tmp-") or "summary_json" not in g.attrs:
+            continue  # an interrupted write
+        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in g.attrs.items() if k != "summary_json"}
+        out[label] = {"attrs": attrs, "cells": json.loads(g.attrs["summary_json"])}
+    return out

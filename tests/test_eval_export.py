@@ -1,0 +1,170 @@
+"""`swarmctl eval` and `swarmctl export` on a run made by `swarmctl train` (real CLI, real
+run.h5, exported models loaded by onnxruntime / torch.jit / safetensors)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from swarmctl.cli import app
+from swarmctl.policy import load_policy
+
+SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32"]
+KEYS = {"wingmen", "obstacles", "episodes", "msr", "fkr", "fkr_leader_distance", "duration", "path_length",
+        "energy", "collisions", "abruptness"}
+runner = CliRunner()
+
+
+def cli(*args):
+    return runner.invoke(app, list(args))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("runs") / "masac-ca"
+    sets = [x for s in SMALL for x in ("--set", s)]
+    result = cli("train", "--episodes", "4", "--run", str(run), *sets)
+    assert result.exit_code == 0, result.output
+    return run
+
+
+def tree_digest(folder: Path) -> dict:
+    return {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def eval_json(*args) -> list[dict]:
+    result = cli("eval", *args, "--json")
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_eval_grid_json_and_stored_results(run_dir):
+    out = eval_json("--run", str(run_dir), "--episodes", "20", "--obstacles", "1..3", "--wingmen", "1,2", "--dt", "0.5", "--label", "grid")
+    assert [(c["wingmen"], c["obstacles"]) for c in out] == [(k, m) for k in (1, 2) for m in (1, 2, 3)]
+    for cell in out:
+        assert set(cell) == KEYS and cell["episodes"] == 20
+        for rate in ("msr", "fkr", "fkr_leader_distance"):
+            assert 0.0 <= cell[rate] <= 1.0
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        g = f["eval/grid"]
+        assert json.loads(g.attrs["summary_json"]) == out
+        assert g.attrs["dt"] == 0.5 and g.attrs["episodes"] == 20
+        cell = g["w2-o3"]
+        assert cell["success"].shape == (20,) and float(cell["success"][...].mean()) == out[-1]["msr"]
+        assert int(cell["collisions"][...].sum()) == out[-1]["collisions"]
+        traj = cell["trajectory"]
+        assert traj["pos"].shape[1:] == (3, 3, 2) and traj["obstacles"].shape[1:] == (3, 3, 2)
+        # the stored trajectory is the first episode of the evaluation: same length
+        assert traj["pos"].shape[0] - 1 == int(cell["steps"][...][:3].max())
+
+
+def test_eval_is_deterministic_and_the_same_on_ray_workers(run_dir):
+    args = ("--run", str(run_dir), "--episodes", "60", "--obstacles", "2", "--dt", "0.5", "--label", "w")
+    here = eval_json(*args)
+    assert eval_json(*args) == here
+    assert eval_json(*args, "--workers", "2") == here
+
+
+def test_eval_random_policy_and_seed_matters(run_dir, tmp_path):
+    a = eval_json("--policy", "random", "--episodes", "30", "--obstacles", "1", "--wingmen", "1", "--dt", "0.5")
+    b = eval_json("--policy", "random", "--episodes", "30", "--obstacles", "1", "--wingmen", "1", "--dt", "0.5", "--seed", "7")
+    assert a[0]["msr"] == 0.0 and a[0]["episodes"] == 30  # random never succeeds
+    assert a != b
+
+
+def test_eval_perturbed_goal_differs(run_dir):
+    base = ("--run", str(run_dir), "--episodes", "20", "--obstacles", "10")  # dt 0.1: episodes outlast frame 80
+    plain, perturbed = eval_json(*base, "--label", "p0"), eval_json(*base, "--perturb-goal", "--label", "p1")
+    assert plain[0]["duration"] > 80
+    assert plain != perturbed
+
+
+BAD_EVAL = [
+    (("--obstacles", "10..1"), "--obstacles"),
+    (("--obstacles", "abc"), "--obstacles"),
+    (("--wingmen", "0"), "--wingmen"),
+    (("--episodes", "0"), "--episodes"),
+    (("--scenario", "moon"), "--scenario"),
+    (("--checkpoint", "oldest"), "--checkpoint"),
+]
+
+
+@pytest.mark.parametrize("args,needle", BAD_EVAL)
+def test_eval_bad_input_is_one_line_and_changes_nothing(run_dir, args, needle):
+    before = tree_digest(run_dir)
+    result = cli("eval", "--run", str(run_dir), *args)
+    assert result.exit_code == 2 and needle in result.output, result.output
+    assert len([line for line in result.output.splitlines() if line.startswith("error:")]) == 1
+    assert tree_digest(run_dir) == before
+
+
+def test_eval_and_export_refuse_missing_runs(tmp_path):
+    result = cli("eval", "--run", str(tmp_path / "nope"))
+    assert result.exit_code == 2 and "does not exist" in result.output
+    (tmp_path / "empty").mkdir()
+    result = cli("eval", "--run", str(tmp_path / "empty"))
+    assert result.exit_code == 2 and "no checkpoint" in result.output
+    result = cli("export", "--run", str(tmp_path / "empty"), "--out", str(tmp_path / "o"))
+    assert result.exit_code == 2 and "no checkpoint" in result.output
+
+
+def _reference_actions(run_dir: Path, obs: np.ndarray) -> dict[str, np.ndarray]:
+    learner = load_policy(run_dir).learner
+    full = np.repeat(obs[:, None], 2, axis=1)  # column 0 leader, 1 wingman, same obs
+    act = learner.act(full, deterministic=True)
+    return {"leader": act[:, 0], "wingman": act[:, 1]}
+
+
+def test_export_onnx_runs_in_onnxruntime(run_dir, tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    result = cli("export", "--run", str(run_dir), "--format", "onnx", "--out", str(tmp_path / "onnx"))
+    assert result.exit_code == 0, result.output
+    obs = np.random.default_rng(42).uniform(-1.5, 1.5, (257, 10)).astype(np.float32)
+    ref = _reference_actions(run_dir, obs)
+    for role in ("leader", "wingman"):
+        sess = ort.InferenceSession(str(tmp_path / "onnx" / f"{role}.onnx"), providers=["CPUExecutionProvider"])
+        (inp,), (outp,) = sess.get_inputs(), sess.get_outputs()
+        assert inp.name == "obs" and inp.shape[1] == 10 and outp.name == "action" and outp.shape[1] == 2
+        got = sess.run(["action"], {"obs": obs})[0]
+        assert got.shape == (257, 2) and np.all(np.abs(got) <= 1.0)
+        np.testing.assert_allclose(got, ref[role], atol=1e-5)
+    manifest = json.loads((tmp_path / "onnx" / "policy.json").read_text())
+    assert manifest["files"] == {"leader": "leader.onnx", "wingman": "wingman.onnx"}
+    assert manifest["observation"]["leader"][-2:] == ["of", "win"]
+    assert manifest["action"]["scaling"]["wingman"]["acceleration_m_s2"] == 8.0
+    assert len(manifest["config_sha256"]) == 64
+
+
+def test_export_torchscript_and_safetensors_load_in_their_runtimes(run_dir, tmp_path):
+    import torch
+    from safetensors.numpy import load_file
+
+    obs = np.random.default_rng(1).uniform(-1, 1, (64, 10)).astype(np.float32)
+    ref = _reference_actions(run_dir, obs)
+    assert cli("export", "--run", str(run_dir), "--format", "torchscript", "--out", str(tmp_path / "ts")).exit_code == 0
+    assert cli("export", "--run", str(run_dir), "--format", "safetensors", "--out", str(tmp_path / "st")).exit_code == 0
+    for role in ("leader", "wingman"):
+        model = torch.jit.load(str(tmp_path / "ts" / f"{role}.pt"))
+        with torch.no_grad():
+            np.testing.assert_allclose(model(torch.from_numpy(obs)).numpy(), ref[role], atol=1e-5)
+        t = load_file(str(tmp_path / "st" / f"{role}.safetensors"))
+        x = np.maximum(obs @ t["net.0.weight"].T + t["net.0.bias"], 0)
+        x = np.maximum(x @ t["net.2.weight"].T + t["net.2.bias"], 0)
+        np.testing.assert_allclose(np.tanh(x @ t["net.4.weight"].T + t["net.4.bias"]), ref[role], atol=1e-5)
+
+
+def test_export_bad_input(run_dir, tmp_path):
+    before = tree_digest(run_dir)
+    result = cli("export", "--run", str(run_dir), "--format", "xyz", "--out", str(tmp_path / "x"))
+    assert result.exit_code == 2 and "--format" in result.output
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    result = cli("export", "--run", str(run_dir), "--out", str(blocker / "sub"))
+    assert result.exit_code == 2 and "cannot write" in result.output
+    assert tree_digest(run_dir) == before
