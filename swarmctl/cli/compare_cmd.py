@@ -1,0 +1,60 @@
+"""`swarmctl compare`: Table 4 for several runs side by side, from their stored evaluations."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from swarmctl.cli.common import user_errors
+from swarmctl.errors import SwarmctlError
+
+METRICS = (("msr", "MSR", "{:.1%}"), ("fkr", "FKR", "{:.1%}"), ("duration", "J_T", "{:.1f}"), ("path_length", "J_S m", "{:.0f}"),
+           ("energy", "J_C", "{:.1f}"), ("collisions", "J_CN", "{}"), ("abruptness", "J_A", "{:.2f}"))
+
+
+def compare(
+    runs: List[Path] = typer.Argument(..., help="Run folders (or run.h5 files) with stored evaluations."),
+    label: Optional[str] = typer.Option(None, "--label", help="Evaluation to compare (default: each run's newest)."),
+    as_json: bool = typer.Option(False, "--json", help="Print {run: [cells]} as JSON."),
+) -> None:
+    """Compare runs' evaluations: one row per (wingmen, obstacles) cell, runs side by side
+    (--json: a list of {run, algo, label, cells})."""
+    from swarmctl.report import run_file_path
+    from swarmctl.store.evalstore import load_evals
+    from swarmctl.store.runfile import RunFile
+
+    entries: list[dict] = []
+    with user_errors():
+        for path in runs:
+            run = RunFile.open(run_file_path(path))
+            try:
+                evals, algo = load_evals(run.f), run.algo
+            finally:
+                run.close()
+            if not evals:
+                raise SwarmctlError(f"{path} has no stored evaluation (run `swarmctl eval --run {path}` first)")
+            name = label or max(evals, key=lambda k: str(evals[k]["attrs"].get("created", "")))
+            if name not in evals:
+                raise SwarmctlError(f"{path} has no evaluation {name!r} (has: {', '.join(sorted(evals))})")
+            entries.append({"run": str(path), "algo": algo, "label": name, "cells": evals[name]["cells"]})
+    if as_json:
+        typer.echo(json.dumps(entries))
+        return
+    table = Table(title="Table 4: " + "; ".join(f"[{i}] {e['run']} ({e['algo']}, {e['label']})" for i, e in enumerate(entries)))
+    table.add_column("K/M", justify="right")
+    for _, head, _ in METRICS:
+        for i in range(len(entries)):
+            table.add_column(f"{head} [{i}]", justify="right")
+    cells = sorted({(c["wingmen"], c["obstacles"]) for e in entries for c in e["cells"]})
+    for k, m in cells:
+        row = [f"{k}/{m}"]
+        by_run = [{(c["wingmen"], c["obstacles"]): c for c in e["cells"]}.get((k, m)) for e in entries]
+        for key, _, fmt in METRICS:
+            row += ["-" if c is None else fmt.format(c[key]) for c in by_run]
+        table.add_row(*row)
+    Console().print(table)
