@@ -36,7 +36,7 @@ from swarmctl.config import load_config  # noqa: E402
 from swarmctl.training import Trainer, resolve_algo, torch_threads  # noqa: E402
 
 
-def window(n_workers: int, budget: float, warmup: float, sets: list[str], pool_cache: dict) -> dict:
+def window(n_workers: int, budget: float, warmup: float, sets: list[str], pool_cache: dict, address: str | None = None) -> dict:
     """Train for warmup + budget s with `n_workers` workers; rates over the last `budget` s."""
     cfg = resolve_algo(load_config(None, sets + ["train.episodes=100000"]), "masac-ca")
     with tempfile.TemporaryDirectory() as tmp:
@@ -46,7 +46,7 @@ def window(n_workers: int, budget: float, warmup: float, sets: list[str], pool_c
             from swarmctl.actors.pool import WorkerPool
 
             t0 = time.perf_counter()
-            pool = WorkerPool(cfg, n_workers)
+            pool = WorkerPool(cfg, n_workers, address=address)
             pool_cache.setdefault(n_workers, []).append({"ray": pool.startup_time, "workers": pool.spawn_time, "total": time.perf_counter() - t0})
         marks: dict[str, tuple] = {}
         t_start = time.perf_counter()
@@ -82,11 +82,14 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=None, help="s per measured window (default 20; quick 2)")
     ap.add_argument("--repeats", type=int, default=None, help="windows per mode (default 3; quick 1)")
     ap.add_argument("--workers", default="0,1,2", help="worker counts to compare (0 must be first)")
+    ap.add_argument("--address", default=None, help="join this Ray cluster (e.g. one from `ray start --head`)")
+    ap.add_argument("--updates-per-step", type=float, default=1.0, help="update-to-data ratio (train.updates_per_step)")
     args = ap.parse_args()
     budget = args.budget or (2.0 if args.quick else 20.0)
     repeats = args.repeats or (1 if args.quick else 3)
     warmup = 1.0 if args.quick else 5.0
     sets = ["sac.hidden=[32, 32]", "sac.batch_size=32"] if args.quick else []
+    sets.append(f"train.updates_per_step={args.updates_per_step}")
     modes = [int(x) for x in args.workers.split(",")]
     threads = torch_threads()
     machine = machine_info()  # before timing: load_avg shows other jobs
@@ -94,7 +97,7 @@ def main() -> None:
     startup: dict[int, list[dict]] = {}
     for _ in range(repeats):
         for n in modes:
-            r = window(n, budget, warmup, sets, startup)
+            r = window(n, budget, warmup, sets, startup, args.address)
             results[n].append(r)
             if not args.json:
                 print(f"workers {n}: {r['updates_per_s']:.1f} updates/s, {r['env_steps_per_s']:.1f} env steps/s", flush=True)
@@ -102,7 +105,8 @@ def main() -> None:
     base = med[modes[0]]["updates_per_s"]
     out = {
         "benchmark": "distributed",
-        "config": "default (MASAC-CA, 1+1, updates_per_step 1)" + (" with 32-32 networks (quick)" if args.quick else ""),
+        "config": f"default (MASAC-CA, 1+1, updates_per_step {args.updates_per_step:g})" + (" with 32-32 networks (quick)" if args.quick else ""),
+        "address": args.address,
         "budget_s": budget, "repeats": repeats, "torch_threads": threads,
         "updates_per_s": {str(n): med[n]["updates_per_s"] for n in modes},
         "env_steps_per_s": {str(n): med[n]["env_steps_per_s"] for n in modes},

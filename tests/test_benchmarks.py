@@ -55,3 +55,15 @@ def test_distributed_benchmark_quick_prints_json_contract():
         assert set(out[key]) == {"0", "1", "2"} and all(v > 0 for v in out[key].values()), key
     assert out["learner_ratio"]["0"] == 1.0
     assert out["ray_startup_s"] > 0 and set(out["workers_startup_s"]) == {"1", "2"}
+
+
+def test_eval_benchmark_quick_prints_json_contract():
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "eval.py"), "--json", "--quick", "--episodes", "3"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT, env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert set(out["wingmen"]) == {"1", "4"}
+    for r in out["wingmen"].values():
+        assert r["batched_s"] > 0 and r["loop_s"] > 0 and r["speedup"] > 0

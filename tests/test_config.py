@@ -122,9 +122,9 @@ def test_cli_bad_config_is_one_line_exit_2(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-def test_cli_help_lists_only_working_commands():
+def test_cli_help_lists_every_command():
     result = CliRunner().invoke(app, ["--help"])
     assert result.exit_code == 0
-    assert "config" in result.stdout and "train" in result.stdout
-    for later in ("eval", "export"):
-        assert later not in result.stdout.split("Commands")[-1]
+    commands = result.stdout.split("Commands")[-1]
+    for name in ("train", "eval", "export", "inspect", "plot", "compare", "config"):
+        assert name in commands
