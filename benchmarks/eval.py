@@ -65,10 +65,10 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print only the JSON object")
     ap.add_argument("--quick", action="store_true", help="smoke test: 10 episodes, obstacles 1..2, one repeat")
     ap.add_argument("--episodes", type=int, default=None, help="episodes per cell (default 100)")
-    ap.add_argument("--repeats", type=int, default=None, help="runs of each (default 3)")
+    ap.add_argument("--repeats", type=int, default=None, help="runs of each (default 1: the loop takes minutes)")
     args = ap.parse_args()
     episodes = args.episodes or (10 if args.quick else 100)
-    repeats = args.repeats or (1 if args.quick else 3)
+    repeats = args.repeats or 1
     obstacles = [1, 2] if args.quick else list(range(1, 11))
     threads = torch_threads()
     machine = machine_info()

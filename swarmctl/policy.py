@@ -66,7 +66,9 @@ def load_policy(run_dir: Path, which: str = "latest") -> LoadedPolicy:
     try:
         cfg = config_from_dict(tomllib.loads(ck["meta"]["config_toml"]))
         learner = make_learner(cfg, int(ck["meta"]["n_uavs"]))
-        if learner is not None:
+        if learner is not None and ck["meta"].get("policy_only"):  # a shipped reference copy
+            learner.load_policy_state({k: v.numpy() for k, v in ck["policy"].items()})
+        elif learner is not None:
             learner.load_state_dict(ck["learner"])
     except (KeyError, RuntimeError, tomllib.TOMLDecodeError, ValueError) as err:
         raise SwarmctlError(f"checkpoint {path} does not match its config ({type(err).__name__})") from None

@@ -142,6 +142,10 @@ class Trainer:
                 cfg = replace(cfg, train=replace(cfg.train, episodes=episodes))
             ckpt_path = run_dir / "checkpoints" / "latest.pt"
             ckpt = load_checkpoint(ckpt_path, expect={"algo": cfg.train.algo, "n_uavs": cfg.env.wingmen + 1}) if ckpt_path.exists() else None
+            if ckpt is not None:
+                from swarmctl.store.reference import refuse_policy_only
+
+                refuse_policy_only(ckpt, ckpt_path)
             done = int(ckpt["counters"]["episodes"]) if ckpt is not None else 0
             if cfg.train.episodes < done:
                 raise SwarmctlError(f"--episodes {cfg.train.episodes} is below the {done} episodes this run already has")

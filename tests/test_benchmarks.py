@@ -3,11 +3,22 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def quick_json(script: str, *extra: str) -> dict:
+    """Run benchmarks/<script> --json --quick (one torch thread) and parse its last line."""
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / script), "--json", "--quick", *extra],
+        capture_output=True, text=True, timeout=300, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def test_env_benchmark_quick_prints_json_contract():
@@ -45,12 +56,7 @@ def test_learner_benchmark_quick_prints_json_contract():
 
 
 def test_distributed_benchmark_quick_prints_json_contract():
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "distributed.py"), "--json", "--quick", "--budget", "1"],
-        capture_output=True, text=True, timeout=300, cwd=ROOT, env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = quick_json("distributed.py", "--budget", "1")
     for key in ("updates_per_s", "env_steps_per_s", "learner_ratio"):
         assert set(out[key]) == {"0", "1", "2"} and all(v > 0 for v in out[key].values()), key
     assert out["learner_ratio"]["0"] == 1.0
@@ -58,12 +64,7 @@ def test_distributed_benchmark_quick_prints_json_contract():
 
 
 def test_eval_benchmark_quick_prints_json_contract():
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "eval.py"), "--json", "--quick", "--episodes", "3"],
-        capture_output=True, text=True, timeout=300, cwd=ROOT, env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = quick_json("eval.py", "--episodes", "3")
     assert set(out["wingmen"]) == {"1", "4"}
     for r in out["wingmen"].values():
         assert r["batched_s"] > 0 and r["loop_s"] > 0 and r["speedup"] > 0

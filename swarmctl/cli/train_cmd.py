@@ -100,6 +100,8 @@ def train(
             rates = " ".join(f"{r:.0f}" for r in p.worker_steps_per_s)
             text += f" · workers {rates} st/s · lag {p.policy_lag:.1f} (v{p.weight_version}) · restarts {p.restarts}"
         status.plain = text
+        if not console.is_terminal and (p.episode % 50 == 0 or p.episode >= total):  # logs: a plain line now and then
+            console.print(f"episode {p.episode}/{total} {line}{text}", markup=False, highlight=False)
 
     try:
         with Live(Group(bar, status), console=console, refresh_per_second=4, transient=False):

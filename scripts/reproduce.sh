@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
+#
+#   scripts/reproduce.sh                 # everything (about 2.5 h on a 2-core machine)
+#   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
+#   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
+#
+# Trainings run two at a time with one torch thread each (`--workers 0`: bit-reproducible for
+# a seed). Evaluation seeds (2026) were never used in any tuning (that used 12345).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-runs/repro}
+SEEDS=${SEEDS:-"0 1 2 3 4"}
+EVAL_SEED=${EVAL_SEED:-2026}
+mkdir -p "$OUT" docs/figures
+
+# 1. Train MASAC-CA, MASAC (baseline reward) and MADDPG, 800 episodes, 1 leader + 1 wingman.
+jobs=()
+for seed in $SEEDS; do for algo in masac-ca masac maddpg; do jobs+=("$algo $seed"); done; done
+printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
+  run="'"$OUT"'/$0-s$1"
+  [ -f "$run/checkpoints/latest.pt" ] && exit 0
+  OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo "$0" --seed "$1" --run "$run" > "$run.log" 2>&1'
+# The random policy: a one-episode "run" so its evaluations are stored like the others.
+[ -f "$OUT/random/checkpoints/latest.pt" ] || swarmctl train --workers 0 --algo random --episodes 1 --run "$OUT/random" > /dev/null
+
+# 2. Evaluate every run: Table 4 rows (1..5 wingmen), robustness, obstacle-density sweep.
+for run in "$OUT"/*/; do
+  run=${run%/}
+  swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label table4 --json > /dev/null
+  swarmctl eval --run "$run" --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust --json > /dev/null
+  swarmctl eval --run "$run" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label sweep --json > /dev/null
+done
+
+# 3. Tables, figures, reference runs.
+python scripts/results.py "$OUT" > docs/results-tables.md
+for algo in masac-ca masac maddpg; do
+  swarmctl plot $(ls -d "$OUT/$algo"-s*) --kind curves --out "docs/figures/curves-$algo.png"
+done
+swarmctl plot "$OUT"/masac-ca-s* "$OUT"/masac-s* "$OUT"/maddpg-s* "$OUT/random" --kind sweep --label sweep --out docs/figures/sweep.png
+best=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca"]["best_seed"])')
+swarmctl plot "$OUT/masac-ca-s$best" --kind trajectory --label table4 --cell w4-o1 --out docs/figures/trajectory-masac-ca.png
+swarmctl plot "$OUT/masac-ca-s$best" --kind coordination --label table4 --cell w4-o1 --out docs/figures/coordination-masac-ca.png
+python scripts/ship_reference.py "$OUT"

@@ -1,0 +1,122 @@
+"""Aggregate stored evaluations of many runs into docs/results.md's tables (markdown on stdout).
+
+    python scripts/results.py runs/repro [--json]
+
+Reads every `<algo>-s<seed>/run.h5` under the folder (and `random/`), takes its
+evaluations `table4` (1..5 wingmen), `robust` (10 obstacles, perturbed goal) and `sweep`
+(1..10 obstacles), and prints per algorithm the mean and standard deviation across seeds
+of MSR, FKR, J_T, J_S, J_C, J_CN and J_A, the wall time of each training, and the seed
+with the best mean MSR over the Table 4 rows (the one shipped as runs/reference/<algo>).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from swarmctl.store.evalstore import load_evals
+
+METRICS = (("msr", "MSR %", 100.0), ("fkr", "FKR %", 100.0), ("duration", "J_T", 1.0), ("path_length", "J_S m", 1.0),
+           ("energy", "J_C", 1.0), ("collisions", "J_CN", 1.0), ("abruptness", "J_A", 1.0))
+PAPER_TABLE4 = {  # Hu et al. 2025, Table 4 (MSR %, FKR %), rows 2-5 read as wingmen, as the abstract does
+    "masac-ca": {2: (99.0, 59.68), 3: (99.0, 40.91), 4: (99.0, 33.81), 5: (99.0, 26.29)},
+    "masac": {2: (87.0, 22.83), 3: (83.0, 10.77), 4: (83.0, 1.75), 5: (87.0, 1.57)},
+    "maddpg": {2: (0.0, 5.55), 3: (0.0, 1.11), 4: (97.0, 1.96), 5: (0.0, 0.13)},
+    "random": {2: (0.0, 7.10), 3: (0.0, 1.54), 4: (0.0, 0.35), 5: (0.0, 0.15)},
+}
+
+
+def collect(root: Path) -> dict:
+    """{algo: {seed: {"evals": ..., "wall_time": s, "success_last_100": ...}}}."""
+    out: dict = defaultdict(dict)
+    for h5 in sorted(root.glob("*/run.h5")):
+        m = re.fullmatch(r"(.+)-s(\d+)", h5.parent.name)
+        algo, seed = (m.group(1), int(m.group(2))) if m else (h5.parent.name, 0)
+        with h5py.File(h5, "r", locking=False) as f:
+            evals = load_evals(f)
+            eps = f["episodes"]
+            success = eps["success"][...] if "success" in eps else np.zeros(0)
+            wall = float(f["counters"].attrs.get("wall_time", np.nan))
+        out[algo][seed] = {"evals": evals, "wall_time": wall, "success_last_100": float(success[-100:].mean()) if len(success) else None}
+    return out
+
+
+def cell_stats(runs: dict, label: str, key_of) -> dict:
+    """{cell key: {metric: (mean, std, n)}} across seeds for evaluation `label`."""
+    acc: dict = defaultdict(lambda: defaultdict(list))
+    for r in runs.values():
+        ev = r["evals"].get(label)
+        if ev is None:
+            continue
+        for c in ev["cells"]:
+            for name, _, _ in METRICS:
+                acc[key_of(c)][name].append(c[name])
+    return {k: {n: (float(np.mean(v)), float(np.std(v)), len(v)) for n, v in d.items()} for k, d in sorted(acc.items())}
+
+
+def fmt(stat, scale: float) -> str:
+    mean, std, n = stat
+    return f"{mean * scale:.1f} ± {std * scale:.1f}" if n > 1 else f"{mean * scale:.1f}"
+
+
+def best_seed(runs: dict) -> int | None:
+    """The seed whose Table 4 rows have the highest mean MSR (ties: higher mean FKR)."""
+    scored = []
+    for seed, r in runs.items():
+        ev = r["evals"].get("table4")
+        if ev:
+            cells = ev["cells"]
+            scored.append((np.mean([c["msr"] for c in cells]), np.mean([c["fkr"] for c in cells]), -seed, seed))
+    return max(scored)[-1] if scored else None
+
+
+def markdown(data: dict) -> str:
+    lines = []
+    for label, title, key_of, key_name in (
+        ("table4", "Table 4 analogue (1 obstacle, dt 0.1 s, 100 episodes per row and seed)", lambda c: c["wingmen"], "wingmen"),
+        ("robust", "Robustness: 10 obstacles, goal perturbed in frames 80-180", lambda c: c["wingmen"], "wingmen"),
+        ("sweep", "Obstacle-density sweep (dt 1 s)", lambda c: c["obstacles"], "obstacles"),
+    ):
+        paper = label == "table4"
+        extra = " paper MSR / FKR % |" if paper else ""
+        lines += [f"### {title}", "", f"| algo | seeds | {key_name} | " + " | ".join(h for _, h, _ in METRICS) + " |" + extra,
+                  "|---" * (3 + len(METRICS) + paper) + "|"]
+        for algo, runs in data.items():
+            stats = cell_stats(runs, label, key_of)
+            for k, st in stats.items():
+                n = st["msr"][2]
+                row = f"| {algo} | {n} | {k} | " + " | ".join(fmt(st[name], s) for name, _, s in METRICS) + " |"
+                if paper:
+                    ref = PAPER_TABLE4.get(algo, {}).get(k)
+                    row += f" {ref[0]:.1f} / {ref[1]:.2f} |" if ref else " - |"
+                lines.append(row)
+        lines.append("")
+    lines += ["### Trainings", "", "| algo | seed | training success, last 100 | wall time (s) |", "|---|---|---|---|"]
+    for algo, runs in data.items():
+        for seed, r in sorted(runs.items()):
+            sl = "-" if r["success_last_100"] is None else f"{r['success_last_100']:.0%}"
+            lines.append(f"| {algo} | {seed} | {sl} | {r['wall_time']:.0f} |")
+    lines += ["", "Best seed per algorithm (mean Table 4 MSR): " + ", ".join(f"{a}: {best_seed(r)}" for a, r in data.items()), ""]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("root", type=Path)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    data = collect(args.root)
+    if args.json:
+        print(json.dumps({a: {"best_seed": best_seed(r), "table4": cell_stats(r, "table4", lambda c: c["wingmen"])} for a, r in data.items()}))
+    else:
+        print(markdown(data))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,33 @@
+"""Copy the best seed of each algorithm to runs/reference/<algo>/ (small: no replay, actors only).
+
+    python scripts/ship_reference.py runs/repro
+
+The best seed is the one with the highest mean MSR over its Table 4 rows (scripts/results.py).
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from swarmctl.store.reference import write_reference
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("root", type=Path)
+    ap.add_argument("--dest", type=Path, default=Path("runs/reference"))
+    args = ap.parse_args()
+    out = subprocess.run([sys.executable, str(Path(__file__).with_name("results.py")), str(args.root), "--json"],
+                         capture_output=True, text=True, check=True).stdout
+    for algo, info in json.loads(out).items():
+        if algo == "random" or info["best_seed"] is None:
+            continue
+        src = args.root / f"{algo}-s{info['best_seed']}"
+        write_reference(src, args.dest / algo)
+        print(f"{algo}: {src} -> {args.dest / algo}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,53 @@
+"""Small, shippable copies of runs (`runs/reference/<algo>/`): run.h5 without its replay and a
+policy-only checkpoint (the actors' weights, no critics or optimiser state).
+
+    write_reference(Path("runs/repro/masac-ca-s2"), Path("runs/reference/masac-ca"))
+
+`swarmctl eval`, `inspect`, `plot`, `compare` and `export` work on the copy; `train --resume`
+refuses it (there is nothing to resume from).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import h5py
+import torch
+
+from swarmctl.errors import SwarmctlError
+from swarmctl.store.checkpoints import load_checkpoint, save_checkpoint
+
+
+def write_reference(run_dir: Path, out: Path, *, which: str = "latest") -> None:
+    """Copy run `run_dir` to `out` (replaced): run.h5 minus `/replay`, config.toml, and
+    checkpoints/latest.pt holding only meta, counters and the actors' weights."""
+    from swarmctl.policy import load_policy
+
+    policy = load_policy(run_dir, which)
+    ck = load_checkpoint(run_dir / "checkpoints" / f"{which}.pt")
+    if out.exists():
+        shutil.rmtree(out)
+    (out / "checkpoints").mkdir(parents=True)
+    with h5py.File(run_dir / "run.h5", "r") as src, h5py.File(out / "run.h5", "w") as dst:
+        for key, value in src.attrs.items():
+            dst.attrs[key] = value
+        for name in src:
+            if name != "replay":
+                src.copy(src[name], dst, name=name)
+    if (run_dir / "config.toml").exists():
+        shutil.copy2(run_dir / "config.toml", out / "config.toml")
+    state = policy.policy_state() or {}
+    payload = {
+        "meta": {**ck["meta"], "policy_only": True},
+        "counters": ck["counters"],
+        "learner": {},
+        "policy": {k: torch.from_numpy(v) for k, v in state.items()},
+    }
+    save_checkpoint(out / "checkpoints" / "latest.pt", payload)
+
+
+def refuse_policy_only(ck: dict, path: Path) -> None:
+    """SwarmctlError if checkpoint `ck` (from `path`) is a policy-only reference copy."""
+    if ck.get("meta", {}).get("policy_only"):
+        raise SwarmctlError(f"{path} is a policy-only reference checkpoint: it can be evaluated and exported, not resumed")
