@@ -81,7 +81,7 @@ def distributed_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[]
             lags.append(lag)
             tr.insert(res.transitions)
             limiter.inserted(n if learn else 0, len(tr.replay))
-            n_eps = 0 if res.episodes is None else len(res.episodes)
+            n_eps = 0 if res.episodes is None else min(len(res.episodes), t.episodes - tr.episodes)  # recorded below
             tr.file.append("fragments", {
                 "worker": [i], "incarnation": [res.incarnation], "seq": [res.seq], "version": [res.version],
                 "lag": [lag], "transitions": [n], "episodes": [n_eps], "env_time": [res.env_time],
@@ -90,7 +90,7 @@ def distributed_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[]
             tr.fragments += 1
             tr.times["env"] += res.env_time
             tr.times["inference"] += res.inference_time
-            if res.episodes is not None:
+            if n_eps:
                 tr.record(res.episodes, extra)
             if learn and tr.replay.pending >= REPLAY_CHUNK:
                 tr.credit = limiter.owed

@@ -255,9 +255,16 @@ class Trainer:
             self._stats_sum[key] = self._stats_sum.get(key, 0.0) + value
         self._stats_n += 1
 
-    def record(self, rec, extra: Callable[[], dict] | None = None) -> None:
-        """Record finished episodes, checkpoint when due, report progress."""
+    def record(self, rec, extra: Callable[[], dict] | None = None) -> int:
+        """Record finished episodes (no more than the run's total: with several envs or workers
+        a step can end more than are still wanted), checkpoint when due, report progress.
+        Returns the number recorded."""
         t = self.cfg.train
+        room = t.episodes - self.episodes
+        if room <= 0:
+            return 0
+        if len(rec) > room:
+            rec = type(rec)(*(np.asarray(col)[:room] for col in rec))
         elapsed = time.perf_counter() - self._start
         self._record(rec, self._stats_sum, self._stats_n, elapsed)
         self._stats_sum, self._stats_n = {}, 0
@@ -265,6 +272,7 @@ class Trainer:
             self.checkpoint_now()
         if self._on_episode is not None:
             self._on_episode(self._progress(time.perf_counter() - self._start, extra() if extra else {}))
+        return len(rec)
 
     def checkpoint_now(self) -> None:
         """Write `latest` (and `best` when the success rate over the last 100 is a new high)."""

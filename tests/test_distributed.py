@@ -152,3 +152,10 @@ def test_parallel_evaluation_matches_in_process(tmp_path):
         for name in a._fields:
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert not np.array_equal(here.steps, rand_here.steps)
+
+
+def test_never_records_more_episodes_than_the_total(tmp_path):
+    # 4 envs per worker and 10-step fragments: fragments often end several episodes at once
+    summary, g = train(tmp_path, cfg_of(5, "masac-ca", "distributed.envs_per_worker=4", "env.max_steps=12"))
+    assert summary.episodes == 5
+    assert_consistent(g, 5)

@@ -168,3 +168,19 @@ def test_export_bad_input(run_dir, tmp_path):
     result = cli("export", "--run", str(run_dir), "--out", str(blocker / "sub"))
     assert result.exit_code == 2 and "cannot write" in result.output
     assert tree_digest(run_dir) == before
+
+
+def test_reference_copy_is_small_evaluable_and_not_resumable(run_dir, tmp_path):
+    from swarmctl.store.reference import write_reference
+
+    ref = tmp_path / "reference" / "masac-ca"
+    write_reference(run_dir, ref)
+    with h5py.File(ref / "run.h5", "r") as f:
+        assert "replay" not in f and len(f["episodes/episode"]) == 4
+    full = (run_dir / "checkpoints" / "latest.pt").stat().st_size
+    assert (ref / "checkpoints" / "latest.pt").stat().st_size < full / 4
+    args = ("--episodes", "20", "--obstacles", "2", "--dt", "0.5", "--label", "ref")
+    assert eval_json("--run", str(ref), *args) == eval_json("--run", str(run_dir), *args)  # same actors
+    assert cli("export", "--run", str(ref), "--format", "onnx", "--out", str(tmp_path / "o")).exit_code == 0
+    result = cli("train", "--resume", "--run", str(ref), "--episodes", "6")
+    assert result.exit_code == 2 and "policy-only" in result.output

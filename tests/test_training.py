@@ -173,3 +173,9 @@ def test_resume_after_sigkill(tmp_path):
     assert result.returncode == 0, result.stderr
     eps = episodes_of(run)
     np.testing.assert_array_equal(eps["episode"], np.arange(14))  # none lost, none twice
+
+
+def test_several_envs_stop_at_the_total(tmp_path):
+    summary = Trainer.create(small_cfg("masac-ca", 5, "train.envs=4", "env.max_steps=12"), tmp_path / "run").run()
+    assert summary.episodes == 5
+    np.testing.assert_array_equal(episodes_of(tmp_path / "run")["episode"], np.arange(5))
