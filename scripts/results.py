@@ -43,8 +43,10 @@ def collect(root: Path) -> dict:
             eps = f["episodes"]
             success = eps["success"][...] if "success" in eps else np.zeros(0)
             wall = float(f["counters"].attrs.get("wall_time", np.nan))
-        out[algo][seed] = {"evals": evals, "wall_time": wall, "success_last_100": float(success[-100:].mean()) if len(success) else None}
-    return out
+        out[algo][seed] = {"evals": evals, "wall_time": wall, "success_last_100": float(success[-100:].mean()) if len(success) else None,
+                           "episodes": int(len(success))}
+    order = ["masac-ca", "masac", "maddpg", "random"]
+    return {a: dict(sorted(out[a].items())) for a in sorted(out, key=lambda a: (order.index(a) if a in order else 9, a))}
 
 
 def cell_stats(runs: dict, label: str, key_of) -> dict:
@@ -97,11 +99,11 @@ def markdown(data: dict) -> str:
                     row += f" {ref[0]:.1f} / {ref[1]:.2f} |" if ref else " - |"
                 lines.append(row)
         lines.append("")
-    lines += ["### Trainings", "", "| algo | seed | training success, last 100 | wall time (s) |", "|---|---|---|---|"]
+    lines += ["### Trainings", "", "| algo | seed | episodes | training success, last 100 | wall time (s) |", "|---|---|---|---|---|"]
     for algo, runs in data.items():
         for seed, r in sorted(runs.items()):
             sl = "-" if r["success_last_100"] is None else f"{r['success_last_100']:.0%}"
-            lines.append(f"| {algo} | {seed} | {sl} | {r['wall_time']:.0f} |")
+            lines.append(f"| {algo} | {seed} | {r['episodes']} | {sl} | {r['wall_time']:.0f} |")
     lines += ["", "Best seed per algorithm (mean Table 4 MSR): " + ", ".join(f"{a}: {best_seed(r)}" for a, r in data.items()), ""]
     return "\n".join(lines)
 

@@ -34,7 +34,7 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest") -> None:
             dst.attrs[key] = value
         for name in src:
             if name != "replay":
-                src.copy(src[name], dst, name=name)
+                _copy_compressed(src[name], dst.create_group(name))
     if (run_dir / "config.toml").exists():
         shutil.copy2(run_dir / "config.toml", out / "config.toml")
     state = policy.policy_state() or {}
@@ -45,6 +45,21 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest") -> None:
         "policy": {k: torch.from_numpy(v) for k, v in state.items()},
     }
     save_checkpoint(out / "checkpoints" / "latest.pt", payload)
+
+
+def _copy_compressed(src: h5py.Group, dst: h5py.Group) -> None:
+    """Copy group `src` into `dst` recursively, attributes included, datasets gzip-compressed."""
+    for key, value in src.attrs.items():
+        dst.attrs[key] = value
+    for name, item in src.items():
+        if isinstance(item, h5py.Group):
+            _copy_compressed(item, dst.create_group(name))
+        else:
+            data = item[...]
+            opts = {"compression": "gzip", "compression_opts": 6, "shuffle": True} if data.ndim and data.size > 16 else {}
+            ds = dst.create_dataset(name, data=data, **opts)
+            for key, value in item.attrs.items():
+                ds.attrs[key] = value
 
 
 def refuse_policy_only(ck: dict, path: Path) -> None:
