@@ -184,3 +184,16 @@ def test_reference_copy_is_small_evaluable_and_not_resumable(run_dir, tmp_path):
     assert cli("export", "--run", str(ref), "--format", "onnx", "--out", str(tmp_path / "o")).exit_code == 0
     result = cli("train", "--resume", "--run", str(ref), "--episodes", "6")
     assert result.exit_code == 2 and "policy-only" in result.output
+
+
+REFERENCE = Path(__file__).resolve().parents[1] / "runs" / "reference"
+
+
+@pytest.mark.parametrize("ref", sorted(p.parent.parent.name for p in REFERENCE.glob("*/checkpoints/latest.pt")))
+def test_shipped_reference_runs_evaluate(ref, tmp_path):
+    import shutil
+
+    copy = tmp_path / ref  # evaluate a copy: the test must not write into the repository
+    shutil.copytree(REFERENCE / ref, copy)
+    out = eval_json("--run", str(copy), "--episodes", "5", "--obstacles", "1", "--wingmen", "1,3")
+    assert [c["wingmen"] for c in out] == [1, 3] and all(c["episodes"] == 5 for c in out)
