@@ -62,16 +62,15 @@ def _roll(act, env_cfg, reward_cfg, n, seed, keep):
     def snap() -> None:
         frames.append({k: np.array(getattr(env, k)[:keep]) for k in ("pos", "heading", "speed", "alive", "arrived", "goal", "obst_pos")})
 
-    frames_done = False
     if keep:
         snap()
     while not env.done.all():
+        tracing = keep and not env.done[:keep].all()  # a kept episode takes this step
         res = env.step(act(obs))
         obs = res.next_obs
         if res.episodes is not None:
             parts.append(res.episodes)
-        if keep and (not env.done[:keep].all() or not frames_done):
-            frames_done = env.done[:keep].all()
+        if tracing:
             snap()
     rec = EpisodeRecords.concat(parts)
     order = np.argsort(rec.env, kind="stable")

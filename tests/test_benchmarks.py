@@ -22,12 +22,7 @@ def quick_json(script: str, *extra: str) -> dict:
 
 
 def test_env_benchmark_quick_prints_json_contract():
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "env.py"), "--json", "--quick"],
-        capture_output=True, text=True, timeout=300, cwd=ROOT,
-    )
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = quick_json("env.py")
     assert out["uav_steps_per_s_1024"] > 0 and out["speedup_vs_loop_1024"] > 0
     combos = {(r["n_envs"], r["wingmen"], r["obstacles"]) for r in out["results"]}
     assert combos == {(n, w, o) for n in (1, 64, 1024) for w in (1, 4) for o in (1, 10)}
@@ -35,12 +30,7 @@ def test_env_benchmark_quick_prints_json_contract():
 
 
 def test_learner_benchmark_quick_prints_json_contract():
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "learner.py"), "--json", "--quick"],
-        capture_output=True, text=True, timeout=300, cwd=ROOT,
-    )
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = quick_json("learner.py")
     rates = (
         "joint_updates_per_s", "update_only_per_s", "naive_updates_per_s", "speedup_vs_naive",
         "joint_updates_per_s_4_wingmen", "update_only_per_s_4_wingmen", "naive_updates_per_s_4_wingmen",

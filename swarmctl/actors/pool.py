@@ -17,7 +17,7 @@ from __future__ import annotations
 import os
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from swarmctl.config import Config
 from swarmctl.errors import SwarmctlError
@@ -75,8 +75,6 @@ class WorkerSlot:
     issued_version: int = -1
     steps: int = 0
     busy_time: float = 0.0
-    last_lag: int = 0
-    errors: list[str] = field(default_factory=list)
 
 
 class WorkerPool:
@@ -130,7 +128,6 @@ class WorkerPool:
         import ray
 
         slot = self.slots[i]
-        slot.errors.append(reason)
         self.restarts += 1
         if self.restarts > self.cfg.distributed.max_restarts:
             raise SwarmctlError(f"workers failed {self.restarts} times (distributed.max_restarts); last: {reason}")
@@ -221,6 +218,5 @@ class WorkerPool:
                 continue
             slot.steps += len(frag.transitions.reward)
             slot.busy_time += frag.env_time + frag.inference_time
-            slot.last_lag = self.version - frag.version
             out.append((slot.index, frag))
         return out
