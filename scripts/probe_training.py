@@ -3,13 +3,19 @@ per-term returns of each role (unweighted), so the effect of a weight is visible
 
     python scripts/probe_training.py NAME SEED EPISODES [section.key=value ...]
 
+Environment: PROBE_ALGO (default masac-ca) picks the algorithm; PROBE_OBS (paper | plus)
+then sets env.observation, for ablations such as masac-ca+'s reward with the paper's
+observation.
+
 Runs go to /tmp/probe/NAME-sSEED (scratch, not runs/). Used to choose the reward weights
 recorded in docs/learning.md.
 """
 
+import os
 import sys
 import shutil
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +27,10 @@ from swarmctl.training import Trainer, resolve_algo, torch_threads
 
 def main() -> None:
     name, seed, episodes = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    cfg = resolve_algo(load_config(None, [f"train.episodes={episodes}", f"train.seed={seed}", *sys.argv[4:]]), "masac-ca")
+    algo = os.environ.get("PROBE_ALGO", "masac-ca")
+    cfg = resolve_algo(load_config(None, [f"train.episodes={episodes}", f"train.seed={seed}", *sys.argv[4:]]), algo)
+    if "PROBE_OBS" in os.environ:
+        cfg = replace(cfg, env=replace(cfg.env, observation=os.environ["PROBE_OBS"]))
     run_dir = Path(f"/tmp/probe/{name}-s{seed}")
     shutil.rmtree(run_dir, ignore_errors=True)
     torch_threads()

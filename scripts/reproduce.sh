@@ -21,6 +21,11 @@ printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$1"
   [ -f "$run/checkpoints/latest.pt" ] && exit 0
   OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo "$0" --seed "$1" --run "$run" > "$run.log" 2>&1'
+# masac-ca+ (not in the paper): shared wingman networks trained with 2 wingmen.
+printf '%s\n' $SEEDS | xargs -P 2 -I{} bash -c '
+  run="'"$OUT"'/masac-ca+-s{}"
+  [ -f "$run/checkpoints/latest.pt" ] && exit 0
+  OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo masac-ca+ --wingmen 2 --seed {} --run "$run" > "$run.log" 2>&1'
 # The random policy: a one-episode "run" so its evaluations are stored like the others.
 [ -f "$OUT/random/checkpoints/latest.pt" ] || swarmctl train --workers 0 --algo random --episodes 1 --run "$OUT/random" > /dev/null
 
@@ -34,7 +39,7 @@ done
 
 # 3. Tables, figures, reference runs.
 python scripts/results.py "$OUT" > docs/results-tables.md
-for algo in masac-ca masac maddpg; do
+for algo in masac-ca masac-ca+ masac maddpg; do
   swarmctl plot $(ls -d "$OUT/$algo"-s*) --kind curves --out "docs/figures/curves-$algo.png"
 done
 swarmctl plot "$OUT"/masac-ca-s* "$OUT"/masac-s* "$OUT"/maddpg-s* "$OUT/random" --kind sweep --label sweep --out docs/figures/sweep.png

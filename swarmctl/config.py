@@ -33,8 +33,9 @@ TERMS = (
 """Names of the reward terms of Section 3.3, in the column order of `rewards.terms`."""
 
 SCENARIOS = ("paper", "random")
-ALGOS = ("masac-ca", "masac", "maddpg", "random")
-REWARDS = ("masac-ca", "masac")
+ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
+REWARDS = ("masac-ca", "masac-ca+", "masac")
+OBSERVATIONS = ("paper", "plus")  # the paper's 10 values per UAV | masac-ca+'s 16 (docs/model.md)
 
 
 def _check(ok: bool, key: str, message: str) -> None:
@@ -90,7 +91,8 @@ class EnvConfig:
     max_steps: int = 1000  # leader timeout (steps)
     arrival_window: float = 10.0  # T_max (s): wingmen must arrive within this time of the leader
     scenario: str = "paper"  # "paper" | "random"
-    reward: str = "masac-ca"  # "masac-ca" | "masac"
+    reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
+    observation: str = "paper"  # "paper" (10 values) | "plus" (16: masac-ca+, not in the paper)
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)
@@ -111,6 +113,7 @@ class EnvConfig:
         _check(self.arrival_window > 0, "arrival_window", f"must be > 0, got {self.arrival_window}")
         _check(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}, got {self.scenario!r}")
         _check(self.reward in REWARDS, "reward", f"must be one of {REWARDS}, got {self.reward!r}")
+        _check(self.observation in OBSERVATIONS, "observation", f"must be one of {OBSERVATIONS}, got {self.observation!r}")
         _check(
             0 <= self.goal_perturb_start <= self.goal_perturb_end,
             "goal_perturb_start",
@@ -207,6 +210,7 @@ class RewardConfig:
     reachstep_slope: float = 20.0
     tgo_cap: float = 10.0  # s: |t_go difference| is clipped to this (the paper leaves it unbounded)
     tgo_speed_floor: float = 1.0  # m/s: closing speed floor in t_go = d / V_C
+    slot_shaping: float = 0.02  # masac-ca+ only: the follow term also has -slot_shaping * |P_k - Q_k| (per m)
     leader: RoleReward = field(
         default_factory=lambda: RoleReward(
             goal_reward=2000.0, heading_coef=10.0, formation_coef=300.0, stagnation_coef=0.1, time_coef=-0.6,
@@ -238,6 +242,7 @@ class RewardConfig:
             "tgo_cap",
             "tgo_speed_floor",
         )
+        _non_negative(self, "slot_shaping")
         _non_negative(self, "formation_reward", "mission_reward", "reachstep_max", "reachstep_slope")
 
 
@@ -275,7 +280,7 @@ class SacConfig:
 class TrainConfig:
     """The training schedule (Table 1, Algorithm 1)."""
 
-    algo: str = "masac-ca"  # "masac-ca" | "masac" (baseline reward) | "maddpg" | "random"
+    algo: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac" (baseline reward) | "maddpg" | "random"
     episodes: int = 800  # Maxepisode
     replay_capacity: int = 20_000  # replay buffer B
     learning_starts: int = 128  # updates begin once the replay holds M = batch transitions

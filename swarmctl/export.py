@@ -22,7 +22,7 @@ from torch import nn
 
 from swarmctl import __version__
 from swarmctl.config import to_toml
-from swarmctl.env.observations import LEADER_FIELDS, OBS_BOUND, OBS_DIM, WINGMAN_FIELDS
+from swarmctl.env.observations import OBS_BOUND, REL_SCALE, obs_fields
 from swarmctl.errors import SwarmctlError
 
 FORMATS = ("onnx", "torchscript", "safetensors")
@@ -32,7 +32,7 @@ TOLERANCE = 1e-5
 
 
 class RoleActor(nn.Module):
-    """One role's deterministic actor: obs (B, 10) -> tanh(mean) (B, 2)."""
+    """One role's deterministic actor: obs (B, D) -> tanh(mean) (B, 2), D = 10 (16 for masac-ca+)."""
 
     def __init__(self, weights: list[torch.Tensor], biases: list[torch.Tensor], act_dim: int = 2):
         super().__init__()
@@ -63,15 +63,15 @@ def role_actors(learner) -> dict[str, RoleActor]:
 
 
 def _reference(learner, role: str, obs: np.ndarray) -> np.ndarray:
-    """The library's own deterministic actions for `obs` (B, 10) as that role."""
-    n = len(obs)
-    full = np.zeros((n, 2, OBS_DIM), dtype=np.float32)
+    """The library's own deterministic actions for `obs` (B, D) as that role."""
+    n, dim = obs.shape
+    full = np.zeros((n, 2, dim), dtype=np.float32)
     full[:, 0 if role == "leader" else 1] = obs
     return learner.act(full, deterministic=True)[:, 0 if role == "leader" else 1]
 
 
-def _save(model: RoleActor, fmt: str, path: Path) -> None:
-    example = torch.zeros(1, OBS_DIM)
+def _save(model: RoleActor, fmt: str, path: Path, dim: int) -> None:
+    example = torch.zeros(1, dim)
     if fmt == "onnx":
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -114,6 +114,9 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     cfg = policy.cfg
     env = cfg.env
     text = to_toml(cfg)
+    leader_fields, wingman_fields = obs_fields(env.observation)
+    plus = {"plus fields": f"relative vectors / {REL_SCALE:g} m (see swarmctl.env.observations); leader_speed, "
+            "leader_heading as speed, heading"} if env.observation == "plus" else {}
 
     def speed(limits) -> dict:
         return {"v_min_m_s": limits.speed_min, "v_max_m_s": limits.speed_max}
@@ -122,17 +125,18 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
         "format": "swarmctl-policy-1", "swarmctl_version": __version__, "algo": policy.algo,
         "checkpoint": policy.source, "episodes_trained": policy.episodes_trained,
         "config_sha256": hashlib.sha256(text.encode()).hexdigest(), "model_format": fmt, "files": files,
-        "input": {"name": "obs", "shape": ["batch", OBS_DIM], "dtype": "float32"},
+        "input": {"name": "obs", "shape": ["batch", len(leader_fields)], "dtype": "float32"},
         "output": {"name": "action", "shape": ["batch", 2], "dtype": "float32", "range": [-1.0, 1.0],
                    "deterministic": "tanh of the actor's mean"},
         "observation": {
-            "leader": list(LEADER_FIELDS), "wingman": list(WINGMAN_FIELDS),
+            "layout": env.observation, "leader": list(leader_fields), "wingman": list(wingman_fields),
             "normalisation": {
                 "x": f"2 x / {env.width} - 1 (m)", "y": f"2 y / {env.height} - 1 (m)",
                 "heading": "psi / pi (psi in (-pi, pi], rad)", "speed": "2 (v - v_min) / (v_max - v_min) - 1 (the role's range)",
                 "goal_x, goal_y, obstacle_x, obstacle_y, leader_x, leader_y": "as x, y",
                 "of, win": "0 or 1 (leader only: inside 2 R_O of the nearest zone; arrived)",
                 "clip": [-OBS_BOUND, OBS_BOUND],
+                **plus,
             },
             "speed_ranges": {"leader": speed(env.leader), "wingman": speed(env.wingman)},
         },
@@ -164,11 +168,12 @@ def export_policy(policy, fmt: str, out: Path, *, samples: int = 1024, seed: int
         probe.unlink()
     except OSError as err:
         raise SwarmctlError(f"--out {out}: cannot write there ({err.strerror or err})") from None
-    obs = np.random.default_rng(seed).uniform(-1.0, 1.0, (samples, OBS_DIM)).astype(np.float32)
+    dim = policy.learner.obs_dim
+    obs = np.random.default_rng(seed).uniform(-1.0, 1.0, (samples, dim)).astype(np.float32)
     files: dict[str, Path] = {}
     for role, model in role_actors(policy.learner).items():
         path = out / f"{role}{SUFFIX[fmt]}"
-        _save(model, fmt, path)
+        _save(model, fmt, path, dim)
         err = float(np.abs(run_exported(fmt, path, obs) - _reference(policy.learner, role, obs)).max())
         if not err <= TOLERANCE:
             raise SwarmctlError(f"exported {role} model differs from the PyTorch actor by {err:.2e} (> {TOLERANCE:g})")

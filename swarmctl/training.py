@@ -22,6 +22,7 @@ import torch
 from swarmctl.actors.rollout import RandomPolicy, Rollout
 from swarmctl.config import Config, config_from_dict, to_toml
 from swarmctl.env import SwarmEnv
+from swarmctl.env.observations import obs_dim
 from swarmctl.errors import SwarmctlError
 from swarmctl.learner.batch import N_ROLES, role_batch
 from swarmctl.learner.maddpg import MaddpgLearner
@@ -31,23 +32,26 @@ from swarmctl.learner.sac import SacLearner
 from swarmctl.store.checkpoints import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from swarmctl.store.runfile import RunFile
 
-ALGO_REWARD = {"masac-ca": "masac-ca", "masac": "masac"}  # maddpg and random keep the config's reward
+ALGO_REWARD = {"masac-ca": "masac-ca", "masac-ca+": "masac-ca+", "masac": "masac"}  # maddpg and random keep the config's reward
 REPLAY_CHUNK = 1024  # transitions per replay flush: a crash loses at most this many
 
 
 def resolve_algo(cfg: Config, algo: str) -> Config:
-    """`cfg` with train.algo set and, for the SAC variants, the env reward that defines them."""
-    env = replace(cfg.env, reward=ALGO_REWARD.get(algo, cfg.env.reward))
+    """`cfg` with train.algo set and, for the SAC variants, the env reward (and for masac-ca+
+    the "plus" observation) that defines them."""
+    observation = "plus" if algo == "masac-ca+" else cfg.env.observation
+    env = replace(cfg.env, reward=ALGO_REWARD.get(algo, cfg.env.reward), observation=observation)
     return replace(cfg, env=env, train=replace(cfg.train, algo=algo))
 
 
 def make_learner(cfg: Config, n_uavs: int) -> SacLearner | MaddpgLearner | None:
     """The learner of `cfg.train.algo` for an N-UAV swarm (None for the random policy)."""
     algo, seed = cfg.train.algo, cfg.train.seed + 1
-    if algo in ("masac-ca", "masac"):
-        return SacLearner(n_uavs=n_uavs, cfg=cfg.sac, seed=seed)
+    dim = obs_dim(cfg.env.observation)
+    if algo in ("masac-ca", "masac-ca+", "masac"):
+        return SacLearner(n_uavs=n_uavs, cfg=cfg.sac, seed=seed, obs_dim=dim)
     if algo == "maddpg":
-        return MaddpgLearner(n_uavs=n_uavs, cfg=cfg.sac, noise=cfg.train.maddpg_noise, seed=seed)
+        return MaddpgLearner(n_uavs=n_uavs, cfg=cfg.sac, noise=cfg.train.maddpg_noise, seed=seed, obs_dim=dim)
     return None
 
 
@@ -99,7 +103,7 @@ class Trainer:
         self.rollout = Rollout(self.env, noise=noise)
         self.learner = make_learner(cfg, self.n_uavs)
         self._act = RandomPolicy(self.rng) if self.learner is None else (lambda obs: self.learner.act(obs))
-        self.replay = Replay(capacity=t.replay_capacity, n_uavs=self.n_uavs)
+        self.replay = Replay(capacity=t.replay_capacity, n_uavs=self.n_uavs, obs_dim=obs_dim(cfg.env.observation))
         self.replay.attach(run.replay_group())
         self.meta = {"algo": t.algo, "n_uavs": self.n_uavs, "config_toml": to_toml(cfg)}
         self.episodes = self.env_steps = self.updates = 0

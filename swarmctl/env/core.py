@@ -16,7 +16,7 @@ import numpy as np
 from swarmctl.config import EnvConfig, RewardConfig
 from swarmctl.env import metrics as M
 from swarmctl.env.geometry import norm2, segment_distance, wrap_angle
-from swarmctl.env.observations import OBS_DIM, nearest_obstacle, observe
+from swarmctl.env.observations import nearest_obstacle, obs_dim, observe
 from swarmctl.env.rewards import REWARD_FUNCTIONS, StepContext
 from swarmctl.env.scenarios import GENERATORS, Layout, layout_from_placement
 from swarmctl.errors import ActionError
@@ -25,8 +25,8 @@ from swarmctl.errors import ActionError
 class StepResult(NamedTuple):
     """One step of all sub-environments.
 
-    obs (n, N, 10) float32: observations to act on next (freshly reset where `done`);
-    next_obs (n, N, 10) float32: observations right after this step, before any reset;
+    obs (n, N, D) float32 (D = 10, or 16 with the "plus" observation): observations to act on next (freshly reset where `done`);
+    next_obs (n, N, D) float32: observations right after this step, before any reset;
     reward (n, N) float64: weighted reward per UAV; terms (n, N, len(TERMS)) unweighted terms;
     terminated (n, N) bool: this UAV's episode ended (wingman lost, or the episode ended);
     truncated (n,) bool: time limit; done (n,) = episode over (terminated or truncated);
@@ -68,6 +68,7 @@ class SwarmEnv:
         self.reward_cfg = reward if reward is not None else RewardConfig()
         self.n_envs = n_envs
         self.n_uavs = env.wingmen + 1
+        self.obs_dim = obs_dim(env.observation)  # D: 10 (the paper's) or 16 ("plus")
         self.auto_reset = auto_reset
         self.rng = np.random.default_rng(seed)
         self._reward_fn = REWARD_FUNCTIONS[env.reward]
@@ -88,7 +89,7 @@ class SwarmEnv:
     # ------------------------------------------------------------------ reset
 
     def reset(self, seed: int | None = None, scenario: Mapping[str, Any] | None = None) -> np.ndarray:
-        """Start new episodes in every sub-environment; returns obs (n_envs, n_uavs, 10) float32.
+        """Start new episodes in every sub-environment; returns obs (n_envs, n_uavs, D) float32.
 
         seed re-seeds the scenario Generator; scenario (see `layout_from_placement`) places
         every object exactly in all sub-environments, and auto-resets reuse it until the next
@@ -120,7 +121,7 @@ class SwarmEnv:
         return self.obs
 
     def reset_done(self) -> np.ndarray:
-        """Restart the finished sub-environments (with auto_reset off); returns obs (n_envs, n_uavs, 10)."""
+        """Restart the finished sub-environments (with auto_reset off); returns obs (n_envs, n_uavs, D)."""
         idx = np.flatnonzero(self.done)
         if idx.size:
             self._reset_rows(idx)
@@ -156,8 +157,8 @@ class SwarmEnv:
         return observe(self, rows, obst_dist)
 
     def state(self) -> np.ndarray:
-        """Global state for the centralised critics: (n_envs, 10 n_uavs) float32, the concatenated obs."""
-        return self.obs.reshape(self.n_envs, self.n_uavs * OBS_DIM)
+        """Global state for the centralised critics: (n_envs, D n_uavs) float32, the concatenated obs."""
+        return self.obs.reshape(self.n_envs, self.n_uavs * self.obs_dim)
 
     # ------------------------------------------------------------------ step
 

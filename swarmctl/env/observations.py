@@ -1,7 +1,14 @@
-"""The paper's 10-dimensional observations (Section 3.3 (1)), normalised to about [-1, 1].
+"""The paper's 10-dimensional observations (Section 3.3 (1)), normalised to about [-1, 1],
+and masac-ca+'s 16-dimensional ones (`env.observation = "plus"`, not in the paper).
 
 Leader:  [x, y, psi, v, x_G, y_G, x_O, y_O, of, win]
 Wingman: [x, y, psi, v, x_G, y_G, x_O, y_O, x_0, y_0]
+
+"plus" appends six values to each (relative vectors in units of REL_SCALE = 2 km):
+Leader:  [nearest wingman - self (2), mean over wingmen of (slot - wingman) (2),
+          (largest wingman goal distance - own) / REL_SCALE, fraction of wingmen arrived]
+Wingman: [own slot Q_k - self (2), nearest other UAV - self (2), leader v (scaled as the
+          leader's own), leader psi / pi]
 
 Scaling (docs/model.md): x -> 2x/W - 1, y -> 2y/H - 1 (plane to [-1, 1]); psi -> psi/pi;
 v -> 2 (v - v_min)/(v_max - v_min) - 1 with the role's range; flags stay 0/1. (x_O, y_O) is
@@ -19,9 +26,25 @@ if TYPE_CHECKING:
     from swarmctl.env.core import SwarmEnv
 
 OBS_DIM = 10
+PLUS_DIM = 16
 OBS_BOUND = 1.5
+REL_SCALE = 2000.0  # m: relative vectors of the "plus" observation are divided by this
 LEADER_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "of", "win")
 WINGMAN_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "leader_x", "leader_y")
+LEADER_PLUS = ("nearest_wingman_dx", "nearest_wingman_dy", "mean_slot_error_dx", "mean_slot_error_dy", "wingman_lag", "wingmen_arrived")
+WINGMAN_PLUS = ("slot_dx", "slot_dy", "nearest_dx", "nearest_dy", "leader_speed", "leader_heading")
+
+
+def obs_dim(observation: str) -> int:
+    """Values per UAV observation: 10 for "paper", 16 for "plus"."""
+    return PLUS_DIM if observation == "plus" else OBS_DIM
+
+
+def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(leader fields, wingman fields) of an observation layout, in column order."""
+    if observation == "plus":
+        return LEADER_FIELDS + LEADER_PLUS, WINGMAN_FIELDS + WINGMAN_PLUS
+    return LEADER_FIELDS, WINGMAN_FIELDS
 
 
 def nearest_obstacle(obst_dist: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -40,7 +63,7 @@ def nearest_obstacle(obst_dist: np.ndarray, radius: np.ndarray) -> tuple[np.ndar
 
 
 def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
-    """Observations (k, N, 10) float32 of sub-environments `rows` of `env`.
+    """Observations (k, N, D) float32 of sub-environments `rows` of `env`, D = obs_dim(env.cfg.observation).
 
     obst_dist (k, N, M) are the UAV-to-zone centre distances of those rows, in m.
     """
@@ -49,7 +72,7 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     obst_pos, radius = env.obst_pos[rows], env.obst_radius[rows]
     k, n_uavs = pos.shape[:2]
     sx, sy = 2.0 / cfg.width, 2.0 / cfg.height
-    out = np.empty((k, n_uavs, OBS_DIM), dtype=np.float32)
+    out = np.empty((k, n_uavs, obs_dim(cfg.observation)), dtype=np.float32)
     out[..., 0] = pos[..., 0] * sx - 1.0
     out[..., 1] = pos[..., 1] * sy - 1.0
     out[..., 2] = env.heading[rows] / np.pi
@@ -70,5 +93,32 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out[:, 0, 9] = env.arrived[rows][:, 0]
     out[:, 1:, 8] = out[:, :1, 0]
     out[:, 1:, 9] = out[:, :1, 1]
+    if cfg.observation == "plus":
+        _observe_plus(env, rows, out)
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
+
+
+def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray) -> None:
+    """Fill columns 10..15 of `out` (k, N, 16) with the "plus" values (see the module docstring)."""
+    pos, alive, arrived = env.pos[rows], env.alive[rows], env.arrived[rows]
+    k, n_uavs = pos.shape[:2]
+    rel = pos[:, None, :, :] - pos[:, :, None, :]  # (k, N, N, 2): UAV j relative to UAV i
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    dist = np.where(alive[:, None, :] & ~np.eye(n_uavs, dtype=bool), dist, np.inf)
+    near = np.argmin(dist, axis=-1)  # (k, N)
+    near_rel = np.take_along_axis(rel, near[..., None, None], axis=2)[:, :, 0]
+    near_rel = np.where(np.isfinite(np.min(dist, axis=-1))[..., None], near_rel, 0.0) / REL_SCALE
+    slot_err = (pos[:, :1] + env.slot_offset - pos[:, 1:]) / REL_SCALE  # (k, K, 2): Q_k - P_k
+    # wingmen: own slot, nearest neighbour, the leader's speed and heading
+    out[:, 1:, 10:12] = slot_err
+    out[:, 1:, 12:14] = near_rel[:, 1:]
+    out[:, 1:, 14] = out[:, :1, 3]
+    out[:, 1:, 15] = out[:, :1, 2]
+    # leader: nearest wingman, mean slot error, lag of the farthest wingman, arrivals
+    goal_dist = np.hypot(*(env.goal[rows][:, None, :] - pos).transpose(2, 0, 1))  # (k, N)
+    wing_dist = np.where(alive[:, 1:] & ~arrived[:, 1:], goal_dist[:, 1:], goal_dist[:, :1])
+    out[:, 0, 10:12] = near_rel[:, 0]
+    out[:, 0, 12:14] = slot_err.mean(axis=1)
+    out[:, 0, 14] = (wing_dist.max(axis=1) - goal_dist[:, 0]) / REL_SCALE
+    out[:, 0, 15] = arrived[:, 1:].mean(axis=1)

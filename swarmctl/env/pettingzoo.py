@@ -23,7 +23,7 @@ from pettingzoo import ParallelEnv
 
 from swarmctl.config import TERMS, Config
 from swarmctl.env.core import SwarmEnv
-from swarmctl.env.observations import OBS_BOUND, OBS_DIM
+from swarmctl.env.observations import OBS_BOUND
 from swarmctl.errors import ActionError, ConfigError
 
 LEADER_TERMS = tuple(t for t in TERMS if t != "dtgo")
@@ -51,12 +51,12 @@ class SwarmParallelEnv(ParallelEnv):
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self.render_mode = None
-        self.state_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM * len(self.possible_agents),), np.float32)
+        self.state_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (self.core.obs_dim * len(self.possible_agents),), np.float32)
 
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
-        """Box(-1.5, 1.5, (10,), float32): the paper's normalised 10-vector."""
-        return spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
+        """Box(-1.5, 1.5, (D,), float32): the paper's normalised 10-vector (D = 16 with the "plus" observation)."""
+        return spaces.Box(-OBS_BOUND, OBS_BOUND, (self.core.obs_dim,), np.float32)
 
     @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Box:

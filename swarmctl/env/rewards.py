@@ -177,4 +177,17 @@ def masac_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     return terms
 
 
-REWARD_FUNCTIONS = {"masac-ca": masac_ca_terms, "masac": masac_terms}
+def masac_ca_plus_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
+    """masac-ca+ (not in the paper): the MASAC-CA terms, and each wingman's `follow` term also
+    has a dense slot pull -slot_shaping * |P_k - Q_k| while formation is on, so the slot is
+    findable from afar (the paper's exp(-d^2 / 2 sigma^2) vanishes beyond ~3 sigma = 450 m).
+    """
+    terms = masac_ca_terms(c, rc)
+    formation_on = (~c.leader_of & ~c.arrived[:, 0] & ~c.hit[:, 0])[:, None]
+    flying = c.active[:, 1:] & ~c.hit[:, 1:]
+    pull = np.where(formation_on & flying, -rc.slot_shaping * c.slot_dist, 0.0)
+    terms[:, 1:, FOLLOW] += pull
+    return terms
+
+
+REWARD_FUNCTIONS = {"masac-ca": masac_ca_terms, "masac-ca+": masac_ca_plus_terms, "masac": masac_terms}

@@ -36,14 +36,15 @@ def _masked_mean(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
 
 class MaddpgLearner:
     """Keyword-only: n_uavs (N at training time), cfg (SacConfig: lrs, tau, gamma, sizes),
-    noise (std of the Gaussian exploration noise, in normalised action units), seed."""
+    noise (std of the Gaussian exploration noise, in normalised action units), seed, obs_dim
+    (D values per UAV observation)."""
 
-    def __init__(self, *, n_uavs: int, cfg: SacConfig, noise: float = 0.1, seed: int = 0):
-        self.cfg, self.n_uavs, self.noise = cfg, n_uavs, noise
+    def __init__(self, *, n_uavs: int, cfg: SacConfig, noise: float = 0.1, seed: int = 0, obs_dim: int = OBS_DIM):
+        self.cfg, self.n_uavs, self.noise, self.obs_dim = cfg, n_uavs, noise, obs_dim
         self.gen = torch.Generator().manual_seed(seed)
         hidden = tuple(cfg.hidden)
-        self.actor = StackedMLP(N_ROLES, (OBS_DIM, *hidden, ACT_DIM), init_std=cfg.init_std, generator=self.gen)
-        self.critic = StackedMLP(N_ROLES, (OBS_DIM * n_uavs + ACT_DIM * n_uavs, *hidden, 1), init_std=cfg.init_std, generator=self.gen)
+        self.actor = StackedMLP(N_ROLES, (obs_dim, *hidden, ACT_DIM), init_std=cfg.init_std, generator=self.gen)
+        self.critic = StackedMLP(N_ROLES, (obs_dim * n_uavs + ACT_DIM * n_uavs, *hidden, 1), init_std=cfg.init_std, generator=self.gen)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
@@ -52,9 +53,9 @@ class MaddpgLearner:
         self.stats_type = MaddpgStats  # what `update` returns
 
     def _policy(self, net: StackedMLP, obs_all: torch.Tensor) -> torch.Tensor:
-        """Actions of every UAV: obs_all (R, B, N, 10) in ego order (leader first) -> (R, B, N, 2)."""
+        """Actions of every UAV: obs_all (R, B, N, D) in ego order (leader first) -> (R, B, N, 2)."""
         r, b, n, _ = obs_all.shape
-        both = torch.tanh(net(obs_all.reshape(1, r * b * n, OBS_DIM).expand(N_ROLES, -1, -1)))
+        both = torch.tanh(net(obs_all.reshape(1, r * b * n, self.obs_dim).expand(N_ROLES, -1, -1)))
         both = both.reshape(N_ROLES, r, b, n, ACT_DIM)
         out = both[1].clone()
         out[:, :, 0] = both[0, :, :, 0]
@@ -62,7 +63,7 @@ class MaddpgLearner:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, *, deterministic: bool = False) -> np.ndarray:
-        """Actions (n, N', 2) for observations (n, N', 10), with Gaussian noise unless deterministic."""
+        """Actions (n, N', 2) for observations (n, N', D), with Gaussian noise unless deterministic."""
         x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[None]
         action = self._policy(self.actor, x)[0]
         if not deterministic:
@@ -76,7 +77,7 @@ class MaddpgLearner:
         n = self.n_uavs
         # Critic: y = r + gamma (1 - d) Q'(s', mu'(o'_1), ..., mu'(o'_N))
         with torch.no_grad():
-            next_actions = self._policy(self.actor_target, b.next_state.reshape(r, bsz, n, OBS_DIM)).reshape(r, bsz, -1)
+            next_actions = self._policy(self.actor_target, b.next_state.reshape(r, bsz, n, self.obs_dim)).reshape(r, bsz, -1)
             y = b.reward + cfg.gamma * (1.0 - b.done) * self.critic_target(torch.cat([b.next_state, next_actions], -1)).squeeze(-1)
         q = self.critic(torch.cat([b.state, b.all_action], -1)).squeeze(-1)
         critic_loss = _masked_mean((q - y) ** 2, w)

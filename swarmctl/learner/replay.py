@@ -25,17 +25,18 @@ ReplaySample = Transitions  # a sample has the fields of a rollout step
 
 
 class Replay:
-    """Ring buffer of `capacity` transitions for `n_uavs` UAVs (keyword-only construction)."""
+    """Ring buffer of `capacity` transitions for `n_uavs` UAVs with `obs_dim` values per
+    observation (keyword-only construction)."""
 
-    def __init__(self, *, capacity: int, n_uavs: int):
+    def __init__(self, *, capacity: int, n_uavs: int, obs_dim: int = OBS_DIM):
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         self.capacity, self.n_uavs = capacity, n_uavs
         shapes = {
-            "obs": ((n_uavs, OBS_DIM), np.float32),
+            "obs": ((n_uavs, obs_dim), np.float32),
             "action": ((n_uavs, 2), np.float32),
             "reward": ((n_uavs,), np.float32),
-            "next_obs": ((n_uavs, OBS_DIM), np.float32),
+            "next_obs": ((n_uavs, obs_dim), np.float32),
             "terminated": ((n_uavs,), np.bool_),
             "truncated": ((), np.bool_),
             "valid": ((n_uavs,), np.bool_),
@@ -51,7 +52,7 @@ class Replay:
         return self.size
 
     def add(self, obs, action, reward, next_obs, terminated, truncated, valid) -> None:
-        """Append n transitions: obs, next_obs (n, N, 10); action (n, N, 2); reward (n, N);
+        """Append n transitions: obs, next_obs (n, N, D); action (n, N, 2); reward (n, N);
         terminated (n, N); truncated (n,); valid (n, N). Overwrites the oldest when full."""
         n = len(obs)
         if n > self.capacity:

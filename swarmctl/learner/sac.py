@@ -44,16 +44,17 @@ class SacLearner:
     """Stacked SAC for the two roles of an N-UAV swarm (N = n_uavs at training time).
 
     Keyword-only: n_uavs (N), cfg (SacConfig), seed (initialises the networks and the
-    sampling noise, on a private torch Generator).
+    sampling noise, on a private torch Generator), obs_dim (D values per UAV observation:
+    10, the paper's, or 16 for masac-ca+).
     """
 
-    def __init__(self, *, n_uavs: int, cfg: SacConfig, seed: int = 0):
-        self.cfg, self.n_uavs = cfg, n_uavs
+    def __init__(self, *, n_uavs: int, cfg: SacConfig, seed: int = 0, obs_dim: int = OBS_DIM):
+        self.cfg, self.n_uavs, self.obs_dim = cfg, n_uavs, obs_dim
         self.gen = torch.Generator().manual_seed(seed)
         hidden = tuple(cfg.hidden)
-        state_dim = OBS_DIM * n_uavs
+        state_dim = obs_dim * n_uavs
         opts = {"init_std": cfg.init_std, "compute_dtype": torch.bfloat16 if cfg.bf16 else torch.float32}
-        self.actor = StackedMLP(N_ROLES, (OBS_DIM, *hidden, 2 * ACT_DIM), generator=self.gen, **opts)
+        self.actor = StackedMLP(N_ROLES, (obs_dim, *hidden, 2 * ACT_DIM), generator=self.gen, **opts)
         # members 2r and 2r + 1 are role r's Q0 and Q1
         self.qf = StackedMLP(2 * N_ROLES, (state_dim + ACT_DIM, *hidden, 1), generator=self.gen, **opts)
         self.vf = StackedMLP(N_ROLES, (state_dim, *hidden, 1), generator=self.gen, **opts)
@@ -72,12 +73,12 @@ class SacLearner:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, *, deterministic: bool = False) -> np.ndarray:
-        """Actions (n, N', 2) in [-1, 1] for observations (n, N', 10); any number of wingmen N' - 1.
+        """Actions (n, N', 2) in [-1, 1] for observations (n, N', D); any number of wingmen N' - 1.
 
         Column 0 of the UAV axis uses the leader actor, the rest the wingman actor.
         """
         n, n_uavs, _ = obs.shape
-        x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)).reshape(1, n * n_uavs, OBS_DIM)
+        x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)).reshape(1, n * n_uavs, self.obs_dim)
         mean, log_std = actor_head(self.actor(x.expand(N_ROLES, -1, -1)))
         noise = None if deterministic else torch.randn(mean.shape, generator=self.gen)
         action, _ = squashed_gaussian(mean, log_std, noise)  # (R, n N', 2)

@@ -1,0 +1,100 @@
+"""masac-ca+ (issue #6, not in the paper): the 16-value "plus" observation, the slot-pull
+reward, and the whole path train -> eval with more wingmen -> export -> onnxruntime."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+from typer.testing import CliRunner
+
+from swarmctl.cli import app
+from swarmctl.config import TERMS, Config
+from swarmctl.env import parallel_env
+from swarmctl.env.observations import LEADER_PLUS, REL_SCALE, WINGMAN_PLUS, obs_fields
+from swarmctl.export import run_exported
+from tests.helpers import make_env, scenario
+
+FOLLOW = TERMS.index("follow")
+SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32"]
+runner = CliRunner()
+
+TWO = scenario(
+    wingmen=[{"x": 4700.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+             {"x": 5000.0, "y": 3000.0, "heading": 0.0, "speed": 150.0}],
+    obstacles=[],
+)
+
+
+def test_plus_observation_values_by_hand():
+    env = make_env(wingmen=2, obstacles=0, observation="plus")
+    obs = env.reset(scenario=TWO)
+    assert obs.shape == (1, 3, 16) and env.state().shape == (1, 48)
+    leader, w1, w2 = (5000.0, 4000.0), (4700.0, 4000.0), (5000.0, 3000.0)
+    # N = 3: slots at alpha = 0 and 2 pi / 3, D = 300 m from the leader
+    q1 = (leader[0] + 300.0, leader[1])
+    q2 = (leader[0] + 300.0 * math.cos(2 * math.pi / 3), leader[1] + 300.0 * math.sin(2 * math.pi / 3))
+    rel = lambda a, b: [(a[0] - b[0]) / REL_SCALE, (a[1] - b[1]) / REL_SCALE]  # noqa: E731
+    np.testing.assert_allclose(obs[0, 1, 10:12], rel(q1, w1), atol=1e-6)
+    np.testing.assert_allclose(obs[0, 2, 10:12], rel(q2, w2), atol=1e-6)
+    np.testing.assert_allclose(obs[0, 1, 12:14], rel(leader, w1), atol=1e-6)  # nearest of w1: the leader, 300 m
+    np.testing.assert_allclose(obs[0, 2, 12:14], rel(leader, w2), atol=1e-6)  # w2: leader 1 km, w1 ~1.04 km
+    np.testing.assert_allclose(obs[0, 1:, 14], obs[0, 0, 3])  # leader speed as the leader sees it
+    np.testing.assert_allclose(obs[0, 1:, 15], obs[0, 0, 2])
+    np.testing.assert_allclose(obs[0, 0, 10:12], rel(w1, leader), atol=1e-6)
+    mean_err = np.mean([rel(q1, w1), rel(q2, w2)], axis=0)
+    np.testing.assert_allclose(obs[0, 0, 12:14], mean_err, atol=1e-6)
+    goal = (8000.0, 4000.0)
+    lag = (math.dist(w1, goal) - math.dist(leader, goal)) / REL_SCALE
+    lag = max(lag, (math.dist(w2, goal) - math.dist(leader, goal)) / REL_SCALE)
+    assert obs[0, 0, 14] == pytest.approx(lag, abs=1e-6)
+    assert obs[0, 0, 15] == 0.0
+    paper = make_env(wingmen=2, obstacles=0).reset(scenario=TWO)
+    np.testing.assert_array_equal(obs[..., :10], paper)  # the first ten values are the paper's
+    assert obs_fields("plus") == (obs_fields("paper")[0] + LEADER_PLUS, obs_fields("paper")[1] + WINGMAN_PLUS)
+
+
+def test_slot_pull_adds_to_follow_only_for_wingmen():
+    plus = make_env(wingmen=2, obstacles=0, observation="plus", reward="masac-ca+")
+    paper = make_env(wingmen=2, obstacles=0)
+    plus.reset(scenario=TWO)
+    paper.reset(scenario=TWO)
+    actions = np.zeros((1, 3, 2))
+    a, b = plus.step(actions), paper.step(actions)
+    diff = a.terms - b.terms
+    assert np.count_nonzero(diff[..., [i for i in range(len(TERMS)) if i != FOLLOW]]) == 0
+    assert diff[0, 0, FOLLOW] == 0.0
+    slot_dist = np.hypot(*(plus.pos[0, :1] + plus.slot_offset - plus.pos[0, 1:]).T)
+    np.testing.assert_allclose(diff[0, 1:, FOLLOW], -Config().reward.slot_shaping * slot_dist, rtol=1e-9)
+    assert (diff[0, 1:, FOLLOW] < 0).all()
+
+
+def test_plus_parallel_api_test():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_api_test(parallel_env(wingmen=2, observation="plus", reward="masac-ca+"), num_cycles=200)
+    env = parallel_env(wingmen=2, observation="plus")
+    assert env.observation_space("wingman_1").shape == (16,)
+
+
+def test_plus_trains_evaluates_with_more_wingmen_and_exports(tmp_path):
+    run = tmp_path / "plus"
+    sets = [x for s in SMALL for x in ("--set", s)]
+    result = runner.invoke(app, ["train", "--algo", "masac-ca+", "--wingmen", "2", "--episodes", "3", "--run", str(run), *sets])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["eval", "--run", str(run), "--episodes", "4", "--obstacles", "1", "--wingmen", "1..4", "--json"])
+    assert result.exit_code == 0, result.output
+    rows = json.loads(result.output)
+    assert [r["wingmen"] for r in rows] == [1, 2, 3, 4] and all(r["episodes"] == 4 for r in rows)
+    out = tmp_path / "onnx"
+    result = runner.invoke(app, ["export", "--run", str(run), "--format", "onnx", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((out / "policy.json").read_text())
+    assert manifest["input"]["shape"] == ["batch", 16]
+    assert manifest["observation"]["wingman"][-6:] == list(WINGMAN_PLUS)
+    obs = np.random.default_rng(1).uniform(-1, 1, (8, 16)).astype(np.float32)
+    assert run_exported("onnx", out / "wingman.onnx", obs).shape == (8, 2)
