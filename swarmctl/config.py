@@ -210,7 +210,7 @@ class RewardConfig:
     reachstep_slope: float = 20.0
     tgo_cap: float = 10.0  # s: |t_go difference| is clipped to this (the paper leaves it unbounded)
     tgo_speed_floor: float = 1.0  # m/s: closing speed floor in t_go = d / V_C
-    slot_shaping: float = 0.02  # masac-ca+ only: the follow term also has -slot_shaping * |P_k - Q_k| (per m)
+    slot_shaping: float = 0.05  # masac-ca+ only: the follow term also has -slot_shaping * |P_k - Q_k| (per m)
     leader: RoleReward = field(
         default_factory=lambda: RoleReward(
             goal_reward=2000.0, heading_coef=10.0, formation_coef=300.0, stagnation_coef=0.1, time_coef=-0.6,

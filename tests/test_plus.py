@@ -45,14 +45,7 @@ def test_plus_observation_values_by_hand():
     np.testing.assert_allclose(obs[0, 2, 12:14], rel(leader, w2), atol=1e-6)  # w2: leader 1 km, w1 ~1.04 km
     np.testing.assert_allclose(obs[0, 1:, 14], obs[0, 0, 3])  # leader speed as the leader sees it
     np.testing.assert_allclose(obs[0, 1:, 15], obs[0, 0, 2])
-    np.testing.assert_allclose(obs[0, 0, 10:12], rel(w1, leader), atol=1e-6)
-    mean_err = np.mean([rel(q1, w1), rel(q2, w2)], axis=0)
-    np.testing.assert_allclose(obs[0, 0, 12:14], mean_err, atol=1e-6)
-    goal = (8000.0, 4000.0)
-    lag = (math.dist(w1, goal) - math.dist(leader, goal)) / REL_SCALE
-    lag = max(lag, (math.dist(w2, goal) - math.dist(leader, goal)) / REL_SCALE)
-    assert obs[0, 0, 14] == pytest.approx(lag, abs=1e-6)
-    assert obs[0, 0, 15] == 0.0
+    np.testing.assert_array_equal(obs[0, 0, 10:], 0.0)  # the leader keeps the paper's observation
     paper = make_env(wingmen=2, obstacles=0).reset(scenario=TWO)
     np.testing.assert_array_equal(obs[..., :10], paper)  # the first ten values are the paper's
     assert obs_fields("plus") == (obs_fields("paper")[0] + LEADER_PLUS, obs_fields("paper")[1] + WINGMAN_PLUS)

@@ -5,8 +5,8 @@ Leader:  [x, y, psi, v, x_G, y_G, x_O, y_O, of, win]
 Wingman: [x, y, psi, v, x_G, y_G, x_O, y_O, x_0, y_0]
 
 "plus" appends six values to each (relative vectors in units of REL_SCALE = 2 km):
-Leader:  [nearest wingman - self (2), mean over wingmen of (slot - wingman) (2),
-          (largest wingman goal distance - own) / REL_SCALE, fraction of wingmen arrived]
+Leader:  six zeros (the leader keeps the paper's observation: anything it saw of its
+         wingmen would change with their number, and the policy must fly any swarm size)
 Wingman: [own slot Q_k - self (2), nearest other UAV - self (2), leader v (scaled as the
           leader's own), leader psi / pi]
 
@@ -31,7 +31,7 @@ OBS_BOUND = 1.5
 REL_SCALE = 2000.0  # m: relative vectors of the "plus" observation are divided by this
 LEADER_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "of", "win")
 WINGMAN_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "leader_x", "leader_y")
-LEADER_PLUS = ("nearest_wingman_dx", "nearest_wingman_dy", "mean_slot_error_dx", "mean_slot_error_dy", "wingman_lag", "wingmen_arrived")
+LEADER_PLUS = ("zero_10", "zero_11", "zero_12", "zero_13", "zero_14", "zero_15")
 WINGMAN_PLUS = ("slot_dx", "slot_dy", "nearest_dx", "nearest_dy", "leader_speed", "leader_heading")
 
 
@@ -101,24 +101,16 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
 
 def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     """Fill columns 10..15 of `out` (k, N, 16) with the "plus" values (see the module docstring)."""
-    pos, alive, arrived = env.pos[rows], env.alive[rows], env.arrived[rows]
-    k, n_uavs = pos.shape[:2]
+    pos, alive = env.pos[rows], env.alive[rows]
+    n_uavs = pos.shape[1]
     rel = pos[:, None, :, :] - pos[:, :, None, :]  # (k, N, N, 2): UAV j relative to UAV i
     dist = np.hypot(rel[..., 0], rel[..., 1])
     dist = np.where(alive[:, None, :] & ~np.eye(n_uavs, dtype=bool), dist, np.inf)
     near = np.argmin(dist, axis=-1)  # (k, N)
     near_rel = np.take_along_axis(rel, near[..., None, None], axis=2)[:, :, 0]
     near_rel = np.where(np.isfinite(np.min(dist, axis=-1))[..., None], near_rel, 0.0) / REL_SCALE
-    slot_err = (pos[:, :1] + env.slot_offset - pos[:, 1:]) / REL_SCALE  # (k, K, 2): Q_k - P_k
-    # wingmen: own slot, nearest neighbour, the leader's speed and heading
-    out[:, 1:, 10:12] = slot_err
+    out[:, 0, 10:] = 0.0
+    out[:, 1:, 10:12] = (pos[:, :1] + env.slot_offset - pos[:, 1:]) / REL_SCALE  # Q_k - P_k
     out[:, 1:, 12:14] = near_rel[:, 1:]
     out[:, 1:, 14] = out[:, :1, 3]
     out[:, 1:, 15] = out[:, :1, 2]
-    # leader: nearest wingman, mean slot error, lag of the farthest wingman, arrivals
-    goal_dist = np.hypot(*(env.goal[rows][:, None, :] - pos).transpose(2, 0, 1))  # (k, N)
-    wing_dist = np.where(alive[:, 1:] & ~arrived[:, 1:], goal_dist[:, 1:], goal_dist[:, :1])
-    out[:, 0, 10:12] = near_rel[:, 0]
-    out[:, 0, 12:14] = slot_err.mean(axis=1)
-    out[:, 0, 14] = (wing_dist.max(axis=1) - goal_dist[:, 0]) / REL_SCALE
-    out[:, 0, 15] = arrived[:, 1:].mean(axis=1)
