@@ -84,12 +84,15 @@ def main() -> None:
     ap.add_argument("--workers", default="0,1,2", help="worker counts to compare (0 must be first)")
     ap.add_argument("--address", default=None, help="join this Ray cluster (e.g. one from `ray start --head`)")
     ap.add_argument("--updates-per-step", type=float, default=1.0, help="update-to-data ratio (train.updates_per_step)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override, as `swarmctl train --set` (repeatable), e.g. distributed.fragment_steps=25")
     args = ap.parse_args()
     budget = args.budget or (2.0 if args.quick else 20.0)
     repeats = args.repeats or (1 if args.quick else 3)
     warmup = 1.0 if args.quick else 5.0
     sets = ["sac.hidden=[32, 32]", "sac.batch_size=32"] if args.quick else []
     sets.append(f"train.updates_per_step={args.updates_per_step}")
+    sets += args.sets
     modes = [int(x) for x in args.workers.split(",")]
     threads = torch_threads()
     machine = machine_info()  # before timing: load_avg shows other jobs
@@ -106,7 +109,7 @@ def main() -> None:
     out = {
         "benchmark": "distributed",
         "config": f"default (MASAC-CA, 1+1, updates_per_step {args.updates_per_step:g})" + (" with 32-32 networks (quick)" if args.quick else ""),
-        "address": args.address,
+        "address": args.address, "overrides": args.sets,
         "budget_s": budget, "repeats": repeats, "torch_threads": threads,
         "updates_per_s": {str(n): med[n]["updates_per_s"] for n in modes},
         "env_steps_per_s": {str(n): med[n]["env_steps_per_s"] for n in modes},

@@ -40,10 +40,12 @@ done
 # 3. Tables, figures, reference runs.
 python scripts/results.py "$OUT" > docs/results-tables.md
 for algo in masac-ca masac-ca+ masac maddpg; do
-  swarmctl plot $(ls -d "$OUT/$algo"-s*) --kind curves --out "docs/figures/curves-$algo.png"
+  swarmctl plot $(ls -d "$OUT/$algo"-s? ) --kind curves --out "docs/figures/curves-$algo.png"
 done
-swarmctl plot "$OUT"/masac-ca-s* "$OUT"/masac-s* "$OUT"/maddpg-s* "$OUT/random" --kind sweep --label sweep --out docs/figures/sweep.png
+swarmctl plot "$OUT"/masac-ca-s? "$OUT"/masac-ca+-s? "$OUT"/masac-s? "$OUT"/maddpg-s? "$OUT/random" --kind sweep --label sweep --out docs/figures/sweep.png
 best=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca"]["best_seed"])')
 swarmctl plot "$OUT/masac-ca-s$best" --kind trajectory --label table4 --cell w4-o1 --out docs/figures/trajectory-masac-ca.png
 swarmctl plot "$OUT/masac-ca-s$best" --kind coordination --label table4 --cell w4-o1 --out docs/figures/coordination-masac-ca.png
+plus=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca+"]["best_seed"])')
+swarmctl plot "$OUT/masac-ca+-s$plus" --kind trajectory --label table4 --cell w4-o1 --out docs/figures/trajectory-masac-ca+.png
 python scripts/ship_reference.py "$OUT"

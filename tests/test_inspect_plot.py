@@ -153,7 +153,12 @@ def test_compare_puts_runs_side_by_side(runs, tmp_path):
     assert [d["run"] for d in data] == [str(p) for p in runs] and all(d["label"] == "sweep" for d in data)
     with h5py.File(runs[1] / "run.h5", "r") as f:
         assert data[1]["cells"] == json.loads(f["eval/sweep"].attrs["summary_json"])
-    assert cli("compare", *map(str, runs)).exit_code == 0
+    table = cli("compare", *map(str, runs))
+    assert table.exit_code == 0
+    rows = [line for line in table.output.splitlines() if "] " in line and "%" in line]
+    n_cells = len(data[0]["cells"])
+    assert len(rows) == n_cells * len(runs)  # one row per cell and run
+    assert max(len(line) for line in table.output.splitlines()) <= 80  # readable on a plain terminal
     bare = tmp_path / "bare"
     assert cli("train", "--episodes", "1", "--run", str(bare), *SETS).exit_code == 0
     one_line_error(cli("compare", str(runs[0]), str(bare)), "no stored evaluation")

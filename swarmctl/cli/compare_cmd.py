@@ -47,14 +47,13 @@ def compare(
         return
     table = Table(title="Table 4: " + "; ".join(f"[{i}] {e['run']} ({e['algo']}, {e['label']})" for i, e in enumerate(entries)))
     table.add_column("K/M", justify="right")
+    table.add_column("run", justify="left")
     for _, head, _ in METRICS:
-        for i in range(len(entries)):
-            table.add_column(f"{head} [{i}]", justify="right")
+        table.add_column(head, justify="right")
     cells = sorted({(c["wingmen"], c["obstacles"]) for e in entries for c in e["cells"]})
-    for k, m in cells:
-        row = [f"{k}/{m}"]
-        by_run = [{(c["wingmen"], c["obstacles"]): c for c in e["cells"]}.get((k, m)) for e in entries]
-        for key, _, fmt in METRICS:
-            row += ["-" if c is None else fmt.format(c[key]) for c in by_run]
-        table.add_row(*row)
+    for k, m in cells:  # one row per cell and run, the runs of a cell together (fits 80 columns)
+        for i, e in enumerate(entries):
+            c = {(c["wingmen"], c["obstacles"]): c for c in e["cells"]}.get((k, m))
+            metrics = ["-" if c is None else fmt.format(c[key]) for key, _, fmt in METRICS]
+            table.add_row(f"{k}/{m}" if i == 0 else "", f"[{i}] {e['algo']}", *metrics, end_section=i == len(entries) - 1)
     Console().print(table)
