@@ -66,11 +66,41 @@ def test_bad_worker_flags_are_one_line_errors_and_touch_nothing(tmp_path):
     assert not run.exists()
 
 
+def stop_cluster(temp_dir: str) -> None:
+    """Stop only the Ray cluster whose processes name `temp_dir` (`ray stop` would also kill
+    every other Ray on the machine, e.g. a user's training)."""
+    def ours() -> list[int]:
+        pids = []
+        for proc in Path("/proc").glob("[0-9]*"):
+            try:
+                if temp_dir.encode() in (proc / "cmdline").read_bytes():
+                    pids.append(int(proc.name))
+            except OSError:
+                pass
+        return pids
+
+    for sig, wait in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
+        for pid in ours():
+            try:
+                os.kill(pid, sig)
+            except OSError:
+                pass
+        deadline = time.time() + wait
+        while ours() and time.time() < deadline:
+            time.sleep(0.2)
+    shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="stops its cluster through /proc")
 def test_address_joins_a_ray_start_head_cluster(tmp_path):
+    import tempfile
+
     ray_bin = shutil.which("ray") or str(Path(sys.executable).with_name("ray"))
     port = free_port()
+    temp_dir = tempfile.mkdtemp(prefix="swarmctl-ray-", dir="/tmp")  # short: Ray's socket paths live under it
     start = subprocess.run(
-        [ray_bin, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
+        [ray_bin, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats",
+         f"--temp-dir={temp_dir}"],
         capture_output=True, text=True, timeout=120, env=ENV,
     )
     assert start.returncode == 0, start.stderr[-2000:]
@@ -82,7 +112,7 @@ def test_address_joins_a_ray_start_head_cluster(tmp_path):
         np.testing.assert_array_equal(eps["episode"], np.arange(4))
         assert eps["_counters"]["fragments"] > 0
     finally:
-        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120, env=ENV)
+        stop_cluster(temp_dir)
 
 
 def _start_and_wait(run: Path, episodes: int, at_least: int) -> subprocess.Popen:
