@@ -32,15 +32,18 @@ from swarmctl.learner.sac import SacLearner
 from swarmctl.store.checkpoints import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from swarmctl.store.runfile import RunFile
 
-ALGO_REWARD = {"masac-ca": "masac-ca", "masac-ca+": "masac-ca+", "masac": "masac"}  # maddpg and random keep the config's reward
+ALGO_ENV = {  # the env settings that define each SAC variant; maddpg and random keep the config's
+    "masac-ca": {"reward": "masac-ca"},
+    "masac-ca+": {"reward": "masac-ca+", "observation": "plus"},
+    "masac": {"reward": "masac"},
+}
 REPLAY_CHUNK = 1024  # transitions per replay flush: a crash loses at most this many
 
 
 def resolve_algo(cfg: Config, algo: str) -> Config:
-    """`cfg` with train.algo set and, for the SAC variants, the env reward (and for masac-ca+
-    the "plus" observation) that defines them."""
-    observation = "plus" if algo == "masac-ca+" else cfg.env.observation
-    env = replace(cfg.env, reward=ALGO_REWARD.get(algo, cfg.env.reward), observation=observation)
+    """`cfg` with train.algo set and, for the SAC variants, the env settings that define them
+    (`ALGO_ENV`: the reward, and for masac-ca+ the "plus" observation)."""
+    env = replace(cfg.env, **ALGO_ENV.get(algo, {}))
     return replace(cfg, env=env, train=replace(cfg.train, algo=algo))
 
 
@@ -103,7 +106,7 @@ class Trainer:
         self.rollout = Rollout(self.env, noise=noise)
         self.learner = make_learner(cfg, self.n_uavs)
         self._act = RandomPolicy(self.rng) if self.learner is None else (lambda obs: self.learner.act(obs))
-        self.replay = Replay(capacity=t.replay_capacity, n_uavs=self.n_uavs, obs_dim=obs_dim(cfg.env.observation))
+        self.replay = Replay(capacity=t.replay_capacity, n_uavs=self.n_uavs, obs_dim=self.env.obs_dim)
         self.replay.attach(run.replay_group())
         self.meta = {"algo": t.algo, "n_uavs": self.n_uavs, "config_toml": to_toml(cfg)}
         self.episodes = self.env_steps = self.updates = 0

@@ -51,9 +51,10 @@ def compare(
     for _, head, _ in METRICS:
         table.add_column(head, justify="right")
     cells = sorted({(c["wingmen"], c["obstacles"]) for e in entries for c in e["cells"]})
+    by_cell = [{(c["wingmen"], c["obstacles"]): c for c in e["cells"]} for e in entries]
     for k, m in cells:  # one row per cell and run, the runs of a cell together (fits 80 columns)
         for i, e in enumerate(entries):
-            c = {(c["wingmen"], c["obstacles"]): c for c in e["cells"]}.get((k, m))
+            c = by_cell[i].get((k, m))
             metrics = ["-" if c is None else fmt.format(c[key]) for key, _, fmt in METRICS]
             table.add_row(f"{k}/{m}" if i == 0 else "", f"[{i}] {e['algo']}", *metrics, end_section=i == len(entries) - 1)
     Console().print(table)

@@ -103,14 +103,14 @@ def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     """Fill columns 10..15 of `out` (k, N, 16) with the "plus" values (see the module docstring)."""
     pos, alive = env.pos[rows], env.alive[rows]
     n_uavs = pos.shape[1]
-    rel = pos[:, None, :, :] - pos[:, :, None, :]  # (k, N, N, 2): UAV j relative to UAV i
+    rel = pos[:, None, :, :] - pos[:, 1:, None, :]  # (k, K, N, 2): UAV j relative to wingman k
     dist = np.hypot(rel[..., 0], rel[..., 1])
-    dist = np.where(alive[:, None, :] & ~np.eye(n_uavs, dtype=bool), dist, np.inf)
-    near = np.argmin(dist, axis=-1)  # (k, N)
+    others = ~np.eye(n_uavs, dtype=bool)[1:]  # (K, N): wingman k is not its own neighbour
+    dist = np.where(alive[:, None, :] & others, dist, np.inf)
+    near = np.argmin(dist, axis=-1)  # (k, K)
     near_rel = np.take_along_axis(rel, near[..., None, None], axis=2)[:, :, 0]
-    near_rel = np.where(np.isfinite(np.min(dist, axis=-1))[..., None], near_rel, 0.0) / REL_SCALE
     out[:, 0, 10:] = 0.0
     out[:, 1:, 10:12] = (pos[:, :1] + env.slot_offset - pos[:, 1:]) / REL_SCALE  # Q_k - P_k
-    out[:, 1:, 12:14] = near_rel[:, 1:]
+    out[:, 1:, 12:14] = np.where(np.isfinite(dist.min(axis=-1))[..., None], near_rel / REL_SCALE, 0.0)
     out[:, 1:, 14] = out[:, :1, 3]
     out[:, 1:, 15] = out[:, :1, 2]

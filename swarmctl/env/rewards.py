@@ -94,6 +94,11 @@ def _obstacle(c: StepContext, rc: RewardConfig) -> np.ndarray:
     return np.where(c.hit, p1, ramp) + 0.0
 
 
+def _formation_on(c: StepContext) -> np.ndarray:
+    """(n, 1) bool: the formation terms apply (the leader is not near a zone, crashed or arrived)."""
+    return (~c.leader_of & ~c.arrived[:, 0] & ~c.hit[:, 0])[:, None]
+
+
 def _reachstep(c: StepContext, rc: RewardConfig) -> np.ndarray:
     """Eq. (13): 200 - 20 |t_f,i - t_lead| (in s) when the pair (leader, wingman i) completes arrival."""
     both_now = c.arrived[:, 1:] & c.arrived[:, :1] & (c.arrived_now[:, 1:] | c.arrived_now[:, :1])
@@ -114,7 +119,6 @@ def masac_ca_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     n, n_uavs = c.pos.shape[:2]
     terms = np.zeros((n, n_uavs, len(TERMS)))
     flying_after = c.active & ~c.hit & ~c.arrived_now
-    leader_win = c.arrived[:, 0]
 
     terms[..., EDGE] = _edge(c, rc)
     terms[..., OBS] = _obstacle(c, rc)
@@ -125,7 +129,7 @@ def masac_ca_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     # Eq. (9): C3 exp(-d_i^2 / 2 sigma^2) while the leader's of = 0 and win = 0.
     gauss = np.exp(-(c.slot_dist**2) / (2.0 * rc.formation_sigma**2))
     gauss = np.where(c.active[:, 1:] & ~c.hit[:, 1:], gauss, 0.0)
-    formation_on = (~c.leader_of & ~leader_win & ~c.hit[:, 0])[:, None]  # leader neither crashed nor arrived
+    formation_on = _formation_on(c)
     terms[:, 0, FOLLOW] = np.where(formation_on[:, 0], rc.leader.formation_coef * gauss.sum(axis=1), 0.0)
     terms[:, 1:, FOLLOW] = np.where(formation_on, rc.wingman.formation_coef * gauss, 0.0)
     # Eq. (10): -C4 N_S while the displacement stays below N_max.
@@ -183,10 +187,8 @@ def masac_ca_plus_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     findable from afar (the paper's exp(-d^2 / 2 sigma^2) vanishes beyond ~3 sigma = 450 m).
     """
     terms = masac_ca_terms(c, rc)
-    formation_on = (~c.leader_of & ~c.arrived[:, 0] & ~c.hit[:, 0])[:, None]
     flying = c.active[:, 1:] & ~c.hit[:, 1:]
-    pull = np.where(formation_on & flying, -rc.slot_shaping * c.slot_dist, 0.0)
-    terms[:, 1:, FOLLOW] += pull
+    terms[:, 1:, FOLLOW] += np.where(_formation_on(c) & flying, -rc.slot_shaping * c.slot_dist, 0.0)
     return terms
 
 
