@@ -306,10 +306,10 @@ class DistributedConfig:
     """Ray rollout workers (`swarmctl train --workers N`, docs/scaling.md). Not in the paper."""
 
     envs_per_worker: int = 1  # sub-environments each worker steps together
-    fragment_steps: int = 25  # env steps per fragment a worker sends (x envs_per_worker transitions)
-    broadcast_every: int = 25  # learner updates between weight broadcasts (one ray.put each)
+    fragment_steps: int = 1  # env steps per fragment a worker sends (x envs_per_worker transitions)
+    broadcast_every: int = 1  # learner updates between weight broadcasts (one ray.put each)
     max_policy_lag: int = 8  # most weight versions a fragment's policy may be behind the learner
-    rate_tolerance: float = 2.0  # fragments per worker the inserts may run ahead of the updates
+    rate_tolerance: float = 1.0  # fragments per worker the inserts may run ahead of the updates
     cpus_per_worker: float = 1.0  # Ray CPUs reserved per worker
     max_restarts: int = 20  # worker restarts before training gives up
     start_timeout: float = 60.0  # s to wait for workers to start (cluster without room: an error)

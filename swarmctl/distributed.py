@@ -42,7 +42,7 @@ def distributed_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[]
     limiter.learning = tr.learner is not None and len(tr.replay) >= t.learning_starts
     learn = tr.learner is not None
     policy = (lambda: tr.learner.policy_state()) if learn else (lambda: None)
-    pool.broadcast(policy())
+    pool.broadcast(policy)
     since_broadcast, lags = 0, deque(maxlen=4 * pool.n)
     tr.times.setdefault("wait", 0.0)
     clock = time.perf_counter
@@ -82,12 +82,11 @@ def distributed_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[]
             tr.insert(res.transitions)
             limiter.inserted(n if learn else 0, len(tr.replay))
             n_eps = 0 if res.episodes is None else min(len(res.episodes), t.episodes - tr.episodes)  # recorded below
-            tr.file.append("fragments", {
-                "worker": [i], "incarnation": [res.incarnation], "seq": [res.seq], "version": [res.version],
-                "lag": [lag], "transitions": [n], "episodes": [n_eps], "env_time": [res.env_time],
-                "inference_time": [res.inference_time], "learner_updates": [tr.updates],
+            tr.log_fragment({
+                "worker": i, "incarnation": res.incarnation, "seq": res.seq, "version": res.version,
+                "lag": lag, "transitions": n, "episodes": n_eps, "env_time": res.env_time,
+                "inference_time": res.inference_time, "learner_updates": tr.updates,
             })
-            tr.fragments += 1
             tr.times["env"] += res.env_time
             tr.times["inference"] += res.inference_time
             if n_eps:
@@ -104,7 +103,7 @@ def distributed_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[]
             burst += 1
             since_broadcast += 1
             if since_broadcast >= d.broadcast_every:
-                pool.broadcast(policy())
+                pool.broadcast(policy)
                 since_broadcast = 0
         tr.times["update"] += clock() - t2
         tr.credit = limiter.owed

@@ -38,6 +38,7 @@ ALGO_ENV = {  # the env settings that define each SAC variant; maddpg and random
     "masac": {"reward": "masac"},
 }
 REPLAY_CHUNK = 1024  # transitions per replay flush: a crash loses at most this many
+FRAGMENT_BATCH = 256  # /fragments rows per HDF5 append (Ray workers)
 
 
 def resolve_algo(cfg: Config, algo: str) -> Config:
@@ -111,6 +112,7 @@ class Trainer:
         self.meta = {"algo": t.algo, "n_uavs": self.n_uavs, "config_toml": to_toml(cfg)}
         self.episodes = self.env_steps = self.updates = 0
         self.fragments = self.restarts = 0  # rows of /fragments and /restarts (Ray workers)
+        self._fragment_rows: list[dict] = []  # /fragments rows not written yet (see log_fragment)
         self.credit, self.best = 0.0, -1.0
         self.recent = deque(maxlen=100)  # success of the last 100 episodes
         self.recent_returns = deque(maxlen=100)  # (leader, wingmen) returns
@@ -179,6 +181,7 @@ class Trainer:
 
     def _checkpoint(self, name: str, wall: float) -> None:
         self.replay.flush()
+        self.flush_fragments()
         counters = {
             "episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
             "transitions": self.replay.total, "credit": self.credit, "best": self.best, "wall_time": wall,
@@ -280,6 +283,20 @@ class Trainer:
         if self._on_episode is not None:
             self._on_episode(self._progress(time.perf_counter() - self._start, extra() if extra else {}))
         return len(rec)
+
+    def log_fragment(self, row: dict) -> None:
+        """Queue one /fragments row (scalars); written in batches (FRAGMENT_BATCH rows, and before
+        every checkpoint), since an HDF5 append per fragment costs milliseconds."""
+        self._fragment_rows.append(row)
+        self.fragments += 1
+        if len(self._fragment_rows) >= FRAGMENT_BATCH:
+            self.flush_fragments()
+
+    def flush_fragments(self) -> None:
+        """Write the queued /fragments rows."""
+        if self._fragment_rows:
+            rows, self._fragment_rows = self._fragment_rows, []
+            self.file.append("fragments", {key: np.array([r[key] for r in rows]) for key in rows[0]})
 
     def checkpoint_now(self) -> None:
         """Write `latest` (and `best` when the success rate over the last 100 is a new high)."""

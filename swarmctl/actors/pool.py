@@ -1,7 +1,7 @@
 """Ray rollout workers as a pool: start or join Ray, spawn workers, broadcast, collect, restart.
 
     pool = WorkerPool(cfg, n_workers=2, address=None)       # a local Ray, or join a cluster
-    pool.broadcast(learner.policy_state())                    # one ray.put, version + 1
+    pool.broadcast(learner.policy_state)                      # version + 1; one ray.put at the next submit
     pool.submit(i, explore=False)                             # ask worker i for a fragment
     for worker, fragment_or_error in pool.collect(timeout=1.0): ...
     pool.restart(i)                                           # replace a dead/broken worker
@@ -18,6 +18,7 @@ import os
 import socket
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 from swarmctl.config import Config
 from swarmctl.errors import SwarmctlError
@@ -92,7 +93,7 @@ class WorkerPool:
         self.startup_time = start_ray(address, n_workers, d.cpus_per_worker)
         self._cls = ray.remote(num_cpus=d.cpus_per_worker, max_restarts=0)(RolloutWorker)
         self.slots = [WorkerSlot(i) for i in range(n_workers)]
-        self.version, self._weights = 0, None
+        self.version, self._weights, self._pending = 0, None, None
         self.restarts = 0
         t0 = time.perf_counter()
         for slot in self.slots:
@@ -156,13 +157,21 @@ class WorkerPool:
 
     # ------------------------------------------------------------------ data flow
 
-    def broadcast(self, policy_state: dict | None) -> int:
-        """Publish new weights with one `ray.put`; returns the new version number."""
+    def broadcast(self, policy_state: Callable[[], dict | None]) -> int:
+        """Publish a new weight version (returns its number). `policy_state` makes the weights
+        (the learner's `policy_state`); it runs, with one `ray.put`, only when the next request
+        is submitted, so updates between two requests cost one put and the request gets the
+        newest weights."""
+        self.version += 1
+        self._pending = policy_state
+        return self.version
+
+    def _materialise(self) -> None:
         import ray
 
-        self.version += 1
-        self._weights = None if policy_state is None else ray.put(policy_state)
-        return self.version
+        if self._pending is not None:
+            state, self._pending = self._pending(), None
+            self._weights = None if state is None else ray.put(state)
 
     def evaluate(self, policy_state: dict | None, env_cfg, *, episodes: int, seed: int):
         """Evaluation episodes (`swarmctl.evaluation.evaluate`) spread over the idle workers; the
@@ -181,6 +190,7 @@ class WorkerPool:
     def submit(self, i: int, *, explore: bool) -> None:
         """Ask idle worker `i` for a fragment, acted with the newest weights."""
         slot = self.slots[i]
+        self._materialise()
         slot.busy = slot.actor.sample.remote([self._weights], self.version, explore)
         slot.issued_version = self.version
 
@@ -204,9 +214,13 @@ class WorkerPool:
         busy = {s.busy: s for s in self.slots if s.busy is not None}
         if not busy:
             return []
-        done, _ = ray.wait(list(busy), num_returns=1, timeout=timeout)
-        if done:  # and whatever else is ready now
-            done, _ = ray.wait(list(busy), num_returns=len(busy), timeout=0)
+        refs = list(busy)
+        if timeout > 0:
+            done, _ = ray.wait(refs, num_returns=1, timeout=timeout)
+            if done and len(refs) > 1:  # and whatever else is ready now
+                done, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
+        else:  # a poll: one call
+            done, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
         out = []
         for ref in done:
             slot = busy[ref]

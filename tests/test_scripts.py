@@ -1,0 +1,59 @@
+"""The diagnostic scripts under scripts/: they run, and do what their docstrings say."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from tests.helpers import make_env, scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from heuristic_wingman import heuristic_wingmen  # noqa: E402
+
+# A leader flying straight east to the goal; the wingman starts 1.1 km behind and south of
+# its slot (300 m east of the leader), heading north at 400 m/s; the zone is out of the way.
+CHASE = scenario(
+    leader={"x": 2000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+    wingmen=[{"x": 1500.0, "y": 3000.0, "heading": 1.5708, "speed": 400.0}],
+    goal={"x": 6500.0, "y": 4000.0},
+    obstacles=[{"x": 2000.0, "y": 7000.0, "radius": 200.0}],
+)
+
+
+def test_hand_written_wingman_joins_its_slot_and_arrives_with_the_leader():
+    env = make_env(auto_reset=False)
+    obs = env.reset(scenario=CHASE)
+    slot_dist = []
+    while not env.done.all():
+        act = np.zeros((1, 2, 2), dtype=np.float32)  # leader: straight on at constant speed
+        act[:, 1:] = heuristic_wingmen(obs[:, 1:], env.slot_offset, env.cfg, env.cfg.dt, 1500.0)
+        res = env.step(act)
+        obs = res.next_obs
+        slot_dist.append(float(np.hypot(*(env.pos[0, 1] - env.pos[0, 0] - env.slot_offset[0]))))
+        if res.episodes is not None:
+            rec = res.episodes
+    assert min(slot_dist[:20]) < 150.0  # inside sigma of its slot before the final approach
+    assert slot_dist[0] > 500.0
+    assert bool(rec.success[0]), rec.outcome
+
+
+def test_heuristic_wingman_script_compares_both_wingmen_on_the_same_episodes():
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "heuristic_wingman.py"), str(ROOT / "runs" / "reference" / "masac-ca"),
+         "--episodes", "10", "--seed", "5"],
+        capture_output=True, text=True, timeout=300, check=True,
+    )
+    rows = [json.loads(line) for line in out.stdout.splitlines()]
+    assert [r["wingman"] for r in rows] == ["learned", "heuristic"]
+    for r in rows:
+        assert r["episodes"] == 10 and sum(r["outcomes"].values()) == 10
+        assert 0.0 <= r["msr"] <= 1.0
+    # the same leader flies the same episodes: its observation has no wingman in it, so its
+    # collisions do not depend on which wingman flies with it
+    assert rows[0]["outcomes"]["leader_collision"] == rows[1]["outcomes"]["leader_collision"]
