@@ -4,7 +4,7 @@ Workers (`swarmctl.actors.worker`) roll out the env with a snapshot of the polic
 fixed-length fragments; this loop, in the driver, inserts them into the HDF5-backed replay,
 performs the updates the rate limiter says are due (`train.updates_per_step` per inserted
 transition, as in-process) and broadcasts the actors' weights every
-`distributed.broadcast_every` updates (one `ray.put`, version + 1). Workers pick up the newest
+`distributed.broadcast_every` updates (version + 1; the `ray.put` is made at the next request). Workers pick up the newest
 version at fragment boundaries; the learner pauses before a broadcast that would leave a
 fragment in flight more than `max_policy_lag` versions behind. A worker whose request fails
 is replaced and resynced; `/restarts` in run.h5 counts it.
