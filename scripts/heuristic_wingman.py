@@ -32,6 +32,7 @@ import numpy as np
 from swarmctl.config import TERMS
 from swarmctl.env import OUTCOMES
 from swarmctl.env.core import SwarmEnv
+from swarmctl.env.geometry import wrap_angle
 from swarmctl.evaluation import evaluate
 from swarmctl.policy import load_policy
 from swarmctl.training import torch_threads
@@ -63,8 +64,9 @@ def heuristic_wingmen(obs: np.ndarray, slot: np.ndarray, cfg, dt: float, switch:
     rx, ry = x - ox, y - oy
     d_zone = np.maximum(np.hypot(rx, ry), 1.0)
     push = 2.0 * np.clip((AVOID - d_zone) / 500.0, 0.0, 1.0)
-    bearing = np.arctan2(np.sin(np.arctan2(ty - y, tx - x)) + push * ry / d_zone, np.cos(np.arctan2(ty - y, tx - x)) + push * rx / d_zone)
-    err = (bearing - psi + np.pi) % (2 * np.pi) - np.pi
+    to_target = np.arctan2(ty - y, tx - x)
+    bearing = np.arctan2(np.sin(to_target) + push * ry / d_zone, np.cos(to_target) + push * rx / d_zone)
+    err = wrap_angle(bearing - psi)
     turn = np.clip(err / (wm.turn_rate_max * dt), -1.0, 1.0)
     accel = np.clip((v_cmd - v) / (wm.accel_max * dt), -1.0, 1.0)
     return np.stack([accel, turn], axis=-1).astype(np.float32)

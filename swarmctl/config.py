@@ -307,7 +307,7 @@ class DistributedConfig:
 
     envs_per_worker: int = 1  # sub-environments each worker steps together
     fragment_steps: int = 1  # env steps per fragment a worker sends (x envs_per_worker transitions)
-    broadcast_every: int = 1  # learner updates between weight broadcasts (one ray.put each)
+    broadcast_every: int = 1  # learner updates between weight broadcasts (at most one ray.put each, at the next request)
     max_policy_lag: int = 8  # most weight versions a fragment's policy may be behind the learner
     rate_tolerance: float = 1.0  # fragments per worker the inserts may run ahead of the updates
     cpus_per_worker: float = 1.0  # Ray CPUs reserved per worker

@@ -41,7 +41,7 @@ def distributed_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[]
     limiter = RateLimiter(updates_per_insert=ratio, min_size=t.learning_starts, tolerance=tolerance, owed=tr.credit)
     limiter.learning = tr.learner is not None and len(tr.replay) >= t.learning_starts
     learn = tr.learner is not None
-    policy = (lambda: tr.learner.policy_state()) if learn else (lambda: None)
+    policy = tr.learner.policy_state if learn else (lambda: None)
     pool.broadcast(policy)
     since_broadcast, lags = 0, deque(maxlen=4 * pool.n)
     tr.times.setdefault("wait", 0.0)

@@ -215,11 +215,10 @@ class WorkerPool:
         if not busy:
             return []
         refs = list(busy)
-        if timeout > 0:
-            done, _ = ray.wait(refs, num_returns=1, timeout=timeout)
-            if done and len(refs) > 1:  # and whatever else is ready now
-                done, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
-        else:  # a poll: one call
+        # a poll (timeout 0) takes whatever is ready in one call; a blocking wait returns at the
+        # first result, then takes whatever else is ready by then
+        done, _ = ray.wait(refs, num_returns=1 if timeout > 0 else len(refs), timeout=timeout)
+        if timeout > 0 and done and len(refs) > 1:
             done, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
         out = []
         for ref in done:
