@@ -9,8 +9,9 @@ For a swarm of 1 leader + 1 wingman (n_uavs=2) and 1 leader + 4 wingmen (n_uavs=
 * the real learner: `SacLearner(n_uavs=N, cfg=SacConfig(), seed)`; one "joint update" is one
   call of `update`, which updates every role (leader and the shared wingman networks) at once.
   The timed loop is what training pays per update:
-  `learner.update(role_batch(replay.sample(128, rng), rng))`, on a `Replay(capacity=20000)`
-  filled with a few thousand random transitions first. The update-only rate (batches built
+  `learner.update(role_batch(*replay.sample_n_step(128, rng, n=3, ...)))` (the default
+  `sac.n_step = 3`; `replay.sample` when it is 1), on a `Replay(capacity=20000)` filled with a
+  few thousand random transitions first, chained as consecutive steps. The update-only rate (batches built
   before the timed loop, a ring of them reused) is reported beside it.
 * a naive per-agent PyTorch baseline, the way most MASAC implementations are written: every
   agent (the leader and EACH wingman, so 2 agents at 1+1 and 5 at 1+4) has its own
@@ -20,7 +21,8 @@ For a swarm of 1 leader + 1 wingman (n_uavs=2) and 1 leader + 4 wingmen (n_uavs=
   loop with the same losses as `SacLearner.update` (Eq. 17-20: Q vs r + gamma V_target(s'),
   V vs min_i Q_i(s, a~pi) - alpha log pi, actor alpha log pi - Q0(s, a~pi) with the critics
   frozen, alpha loss, soft update of the target V). One naive "joint update" updates every
-  agent once; its timed loop also samples the replay once and builds every agent's tensors.
+  agent once; its timed loop also samples the replay once (one-step, as those implementations
+  do; the n-step chains cost the real learner about 0.2 ms more) and builds every agent's tensors.
 
 Each timing is a time-boxed run (`--budget` s, at least one update) repeated `--repeats`
 times after a warm-up, the four variants of a swarm size interleaved so drift on a noisy
@@ -32,7 +34,7 @@ paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op
 * naive_updates_per_s = naive joint updates (sampling included) / s at 1+1;
 * speedup_vs_naive = joint_updates_per_s / naive_updates_per_s; `_4_wingmen` keys: 1+4;
 * update_only_per_s, naive_update_only_per_s: the same without sampling; per swarm size the
-  results also give sampling_ms_per_update (replay.sample + role_batch timed alone).
+  results also give sampling_ms_per_update (the n-step sample + role_batch timed alone).
 
 torch's OpenMP threads spin while waiting for each other, so on a machine whose cores are
 busy with other jobs more threads can be many times SLOWER; `machine.load_avg_1min` (taken
@@ -86,6 +88,8 @@ def fill_replay(n_uavs: int, rng: np.random.Generator, n: int = REPLAY_FILL) -> 
     truncated = rng.random(n) < 0.005
     valid = rng.random((n, n_uavs)) < 0.95
     valid[:, 0] = True
+    end = terminated.any(axis=1) | truncated
+    next_obs[~end] = np.roll(obs, -1, axis=0)[~end]  # rows chain as steps of one stream (n-step targets)
     replay.add(obs, action, reward, next_obs, terminated, truncated, valid)
     return replay
 
@@ -133,18 +137,26 @@ class Joint:
         self.learner = SacLearner(n_uavs=n_uavs, cfg=dataclasses.replace(SacConfig(), bf16=bf16), seed=seed)
         self.replay = fill_replay(n_uavs, np.random.default_rng(seed + 1))
         self.rng = np.random.default_rng(seed + 2)
-        self.ring = [role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng) for _ in range(PREBUILT_BATCHES)]
+        self.ring = [self._batch() for _ in range(PREBUILT_BATCHES)]
         self.k = 0
 
+    def _batch(self):
+        """A role batch as the trainer builds it (`Trainer.update_once`: n-step samples by default)."""
+        cfg = self.learner.cfg
+        if cfg.n_step == 1:
+            return role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng)
+        sample, discount = self.replay.sample_n_step(BATCH_SIZE, self.rng, n=cfg.n_step, gamma=cfg.gamma)
+        return role_batch(sample, self.rng, discount)
+
     def full(self) -> None:
-        self.learner.update(role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng))
+        self.learner.update(self._batch())
 
     def update_only(self) -> None:
         self.learner.update(self.ring[self.k])
         self.k = (self.k + 1) % len(self.ring)
 
     def sample_only(self) -> None:
-        role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng)
+        self._batch()
 
     def parameters(self) -> int:
         lr = self.learner
@@ -347,7 +359,7 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
             "timed_s": secs[name],
         }
     n, s = timed(time_boxed(joint.sample_only), budget / 4)
-    out["sampling_ms_per_update"] = 1e3 * s / n  # replay.sample + role_batch, timed alone
+    out["sampling_ms_per_update"] = 1e3 * s / n  # n-step sample + role_batch, timed alone
     out["joint"]["parameters"] = joint.parameters()
     out["naive"]["parameters"] = naive.parameters()
     j, ju = out["joint"]["updates_per_s"], out["joint_update_only"]["updates_per_s"]
@@ -460,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
         "statistic": "median",
         "quick": bool(args.quick),
         "seed": args.seed,
-        "joint_update": "SacLearner.update(role_batch(replay.sample(128, rng), rng)): every role once",
+        "joint_update": "SacLearner.update(role_batch(*replay.sample_n_step(128, rng, n=3)), ...): every role once",
         "naive_update": "per agent (leader + each wingman) nn.Linear nets and Adams, agents updated in a Python loop",
         "machine": machine,
         "results": results,

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (about 2.5 h on a 2-core machine)
+#   scripts/reproduce.sh                 # everything (many hours on a 2-core machine: MADDPG runs to its timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #
@@ -12,20 +12,25 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/repro}
 SEEDS=${SEEDS:-"0 1 2 3 4"}
 EVAL_SEED=${EVAL_SEED:-2026}
+# Session 5 made 3-step targets the default (`sac.n_step = 3`, docs/learning.md). MASAC-CA is
+# trained with the defaults (masac-ca-s*) and, like for like with the baselines, with one-step
+# targets (masac-ca-1step-s*, Eq. (17) as written); the baselines and masac-ca+ were not
+# retrained since and keep one-step targets. BASELINE_SET="" trains them with the defaults.
+BASELINE_SET=${BASELINE_SET-"--set sac.n_step=1"}
 mkdir -p "$OUT" docs/figures
 
 # 1. Train MASAC-CA, MASAC (baseline reward) and MADDPG, 800 episodes, 1 leader + 1 wingman.
+#    A job is "name algo seed extra-options"; masac-ca+ (not in the paper) trains with 2 wingmen.
 jobs=()
-for seed in $SEEDS; do for algo in masac-ca masac maddpg; do jobs+=("$algo $seed"); done; done
+for seed in $SEEDS; do
+  jobs+=("masac-ca masac-ca $seed" "masac-ca-1step masac-ca $seed $BASELINE_SET"
+         "masac masac $seed $BASELINE_SET" "maddpg maddpg $seed $BASELINE_SET"
+         "masac-ca+ masac-ca+ $seed --wingmen 2 $BASELINE_SET")
+done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
-  run="'"$OUT"'/$0-s$1"
+  run="'"$OUT"'/$0-s$2"
   [ -f "$run/checkpoints/latest.pt" ] && exit 0
-  OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo "$0" --seed "$1" --run "$run" > "$run.log" 2>&1'
-# masac-ca+ (not in the paper): shared wingman networks trained with 2 wingmen.
-printf '%s\n' $SEEDS | xargs -P 2 -I{} bash -c '
-  run="'"$OUT"'/masac-ca+-s{}"
-  [ -f "$run/checkpoints/latest.pt" ] && exit 0
-  OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo masac-ca+ --wingmen 2 --seed {} --run "$run" > "$run.log" 2>&1'
+  OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo "$1" --seed "$2" --run "$run" "${@:3}" > "$run.log" 2>&1'
 # The random policy: a one-episode "run" so its evaluations are stored like the others.
 [ -f "$OUT/random/checkpoints/latest.pt" ] || swarmctl train --workers 0 --algo random --episodes 1 --run "$OUT/random" > /dev/null
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from swarmctl.store.reference import write_reference
 
+NOT_SHIPPED = ("random", "masac-ca-1step")  # nothing to ship; masac-ca's one-step ablation (results.md)
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -22,7 +24,7 @@ def main() -> None:
     out = subprocess.run([sys.executable, str(Path(__file__).with_name("results.py")), str(args.root), "--json"],
                          capture_output=True, text=True, check=True).stdout
     for algo, info in json.loads(out).items():
-        if algo == "random" or info["best_seed"] is None:
+        if algo in NOT_SHIPPED or info["best_seed"] is None:
             continue
         src = args.root / f"{algo}-s{info['best_seed']}"
         write_reference(src, args.dest / algo)

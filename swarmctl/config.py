@@ -264,6 +264,7 @@ class SacConfig:
     ou_theta: float = 0.1
     ou_dt: float = 0.01
     ou_episodes: int = 20  # OU noise only in the first episodes
+    n_step: int = 3  # n-step targets; 1 is Eq. (17) as written (not in the paper; docs/learning.md)
     bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): ~3x faster matmuls on AMX CPUs
 
     def __post_init__(self) -> None:
@@ -274,6 +275,7 @@ class SacConfig:
         _check(self.batch_size >= 1, "batch_size", f"must be >= 1, got {self.batch_size}")
         _check(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "hidden", "must be positive sizes")
         _check(self.ou_episodes >= 0, "ou_episodes", f"must be >= 0, got {self.ou_episodes}")
+        _check(self.n_step >= 1, "n_step", f"must be >= 1, got {self.n_step}")
 
 
 @dataclass(frozen=True, kw_only=True)

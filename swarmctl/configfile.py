@@ -98,8 +98,18 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -
     return cfg
 
 
+# Keys added after runs were first saved, with the value that every run saved without them used.
+LEGACY_DEFAULTS = {("sac", "n_step"): 1}  # 3-step targets became the default in session 5
+
+
 def config_from_dict(data: dict[str, Any]) -> Config:
-    """A Config from the nested dict form (as saved in a run), validated like a file."""
+    """A Config from the nested dict form (as saved in a run), validated like a file. A saved
+    config that predates a key of LEGACY_DEFAULTS gets the value its run used, not today's
+    default, so an old run resumes, evaluates and reports as it was trained."""
+    data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for (section, key), value in LEGACY_DEFAULTS.items():
+        if isinstance(data.get(section), dict) and key not in data[section]:
+            data[section][key] = value
     return _merge(Config(), data, "")
 
 

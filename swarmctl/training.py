@@ -112,6 +112,7 @@ class Trainer:
         self.meta = {"algo": t.algo, "n_uavs": self.n_uavs, "config_toml": to_toml(cfg)}
         self.episodes = self.env_steps = self.updates = 0
         self.fragments = self.restarts = 0  # rows of /fragments and /restarts (Ray workers)
+        self.chain_window = t.envs  # rows an n-step chain searches for the next step (sac.n_step)
         self._fragment_rows: list[dict] = []  # /fragments rows not written yet (see log_fragment)
         self.credit, self.best = 0.0, -1.0
         self.recent = deque(maxlen=100)  # success of the last 100 episodes
@@ -213,6 +214,8 @@ class Trainer:
             else:
                 from swarmctl.distributed import distributed_loop
 
+                d = self.cfg.distributed  # fragments of several workers interleave in any order
+                self.chain_window = 4 * pool.n * d.envs_per_worker * d.fragment_steps
                 distributed_loop(self, pool, should_stop)
         finally:
             wall = self.wall_before + time.perf_counter() - self._start
@@ -259,7 +262,13 @@ class Trainer:
 
     def update_once(self) -> None:
         """One learner update on a replay sample; its statistics accumulate until the next record."""
-        stats = self.learner.update(role_batch(self.replay.sample(self.cfg.sac.batch_size, self.rng), self.rng))
+        sac = self.cfg.sac
+        if sac.n_step == 1:
+            batch = role_batch(self.replay.sample(sac.batch_size, self.rng), self.rng)
+        else:
+            sample, discount = self.replay.sample_n_step(sac.batch_size, self.rng, n=sac.n_step, gamma=sac.gamma, window=self.chain_window)
+            batch = role_batch(sample, self.rng, discount)
+        stats = self.learner.update(batch)
         self.updates += 1
         for key, value in asdict(stats).items():
             self._stats_sum[key] = self._stats_sum.get(key, 0.0) + value

@@ -60,6 +60,7 @@ def test_configs_are_frozen():
         ("env.wingmen=0", "env.wingmen"),
         ("env.scenario=moon", "env.scenario"),
         ("sac.gamma=1.5", "sac.gamma"),
+        ("sac.n_step=0", "sac.n_step"),
         ("reward.leader.collision_penalty=500", "reward.leader.collision_penalty"),
         ("reward.wingman.weights.goal=nan", "reward.wingman.weights.goal"),
         ("env.max_steps=1.5", "env.max_steps"),
@@ -128,3 +129,11 @@ def test_cli_help_lists_every_command():
     commands = result.stdout.split("Commands")[-1]
     for name in ("train", "eval", "export", "inspect", "plot", "compare", "config"):
         assert name in commands
+
+
+def test_a_run_saved_before_n_step_existed_keeps_its_one_step_targets():
+    data = tomllib.loads(to_toml(Config()))
+    assert config_from_dict(data).sac.n_step == Config().sac.n_step == 3
+    del data["sac"]["n_step"]  # as every run saved before session 5
+    assert config_from_dict(data).sac.n_step == 1
+    assert Config().sac.n_step == 3  # the default itself is untouched

@@ -159,3 +159,19 @@ def test_never_records_more_episodes_than_the_total(tmp_path):
     summary, g = train(tmp_path, cfg_of(5, "masac-ca", "distributed.envs_per_worker=4", "env.max_steps=12"))
     assert summary.episodes == 5
     assert_consistent(g, 5)
+
+
+def test_n_step_chains_cross_interleaved_worker_fragments(tmp_path):
+    cfg = cfg_of(4, "masac-ca", "distributed.fragment_steps=1", "distributed.broadcast_every=1", "sac.n_step=3")
+    tr = Trainer.create(cfg, tmp_path / "run")
+    pool = WorkerPool(cfg, 2)
+    try:
+        summary = tr.run(pool=pool)
+    finally:
+        pool.shutdown()
+    assert summary.episodes == 4 and summary.updates > 0
+    sample, discount = tr.replay.sample_n_step(512, np.random.default_rng(0), n=3, gamma=0.9, window=tr.chain_window)
+    # all but the rows near an episode's end or the newest rows chain three steps through the other worker's rows
+    assert (np.isclose(discount, 0.9**3)).mean() > 0.8
+    one = tr.replay.sample_n_step(512, np.random.default_rng(0), n=3, gamma=0.9, window=1)[1]
+    assert (np.isclose(one, 0.9**3)).mean() < (np.isclose(discount, 0.9**3)).mean()

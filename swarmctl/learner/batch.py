@@ -23,7 +23,9 @@ class RoleBatch(NamedTuple):
     state, next_state (R, B, 10 N) global states (ego order for wingmen); obs, next_obs
     (R, B, 10) the role's own observations; action (R, B, 2) own actions; all_action (R, B, 2 N)
     every UAV's action in the same order as the state; reward (R, B); done (R, B) 1 where the
-    episode ended for that UAV (not by the time limit); weight (R, B) 1 for valid rows, else 0.
+    episode ended for that UAV (not by the time limit); weight (R, B) 1 for valid rows, else 0;
+    discount (R, B) what multiplies V_target(next_state), gamma^m for m-step targets
+    (`sac.n_step`), or None for one-step targets (gamma).
     """
 
     state: torch.Tensor
@@ -35,6 +37,7 @@ class RoleBatch(NamedTuple):
     next_obs: torch.Tensor
     done: torch.Tensor
     weight: torch.Tensor
+    discount: torch.Tensor | None = None
 
 
 def ego_order(k: np.ndarray, n_uavs: int) -> np.ndarray:
@@ -46,8 +49,9 @@ def ego_order(k: np.ndarray, n_uavs: int) -> np.ndarray:
     return np.argsort(key, axis=1, kind="stable")
 
 
-def role_batch(sample: ReplaySample, rng: np.random.Generator) -> RoleBatch:
-    """Stack the leader's and one random valid wingman's view of each sampled transition."""
+def role_batch(sample: ReplaySample, rng: np.random.Generator, discount: np.ndarray | None = None) -> RoleBatch:
+    """Stack the leader's and one random valid wingman's view of each sampled transition.
+    discount: (B,) per-row bootstrap discount of n-step samples (`Replay.sample_n_step`)."""
     bsz, n_uavs = sample.reward.shape
     valid_w = sample.valid[:, 1:]
     # choose a wingman per row, uniformly among the valid ones (any if none is valid)
@@ -74,4 +78,5 @@ def role_batch(sample: ReplaySample, rng: np.random.Generator) -> RoleBatch:
         next_obs=stack(sample.next_obs[:, 0], sample.next_obs[rows, k]),
         done=stack(done_rows[:, 0], done_rows[rows, k]),
         weight=stack(sample.valid[:, 0], sample.valid[rows, k]),
+        discount=None if discount is None else stack(discount, discount),
     )

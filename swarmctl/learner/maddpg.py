@@ -78,7 +78,8 @@ class MaddpgLearner:
         # Critic: y = r + gamma (1 - d) Q'(s', mu'(o'_1), ..., mu'(o'_N))
         with torch.no_grad():
             next_actions = self._policy(self.actor_target, b.next_state.reshape(r, bsz, n, self.obs_dim)).reshape(r, bsz, -1)
-            y = b.reward + cfg.gamma * (1.0 - b.done) * self.critic_target(torch.cat([b.next_state, next_actions], -1)).squeeze(-1)
+            gamma = cfg.gamma if b.discount is None else b.discount
+            y = b.reward + gamma * (1.0 - b.done) * self.critic_target(torch.cat([b.next_state, next_actions], -1)).squeeze(-1)
         q = self.critic(torch.cat([b.state, b.all_action], -1)).squeeze(-1)
         critic_loss = _masked_mean((q - y) ** 2, w)
         self.critic_opt.zero_grad(set_to_none=True)

@@ -17,6 +17,7 @@ import numpy as np
 from swarmctl.actors.rollout import Transitions
 from swarmctl.env.observations import OBS_DIM
 from swarmctl.errors import SwarmctlError
+from swarmctl.learner.nstep import follow_chains
 
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "truncated", "valid")
 
@@ -70,6 +71,17 @@ class Replay:
             raise ValueError("cannot sample from an empty replay")
         idx = rng.integers(0, self.size, batch_size)
         return ReplaySample(*(self.data[name][idx] for name in FIELDS))
+
+    def sample_n_step(
+        self, batch_size: int, rng: np.random.Generator, *, n: int, gamma: float, window: int = 1
+    ) -> tuple[ReplaySample, np.ndarray]:
+        """`batch_size` rows drawn as `sample` draws them, as n-step transitions
+        (`swarmctl.learner.nstep`): returns (ReplaySample, discount (B,) float32 = gamma^m).
+        window: streams interleaved in the ring (sub-environments times workers)."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay")
+        idx = rng.integers(0, self.size, batch_size)
+        return follow_chains(self.data, position=self.position, size=self.size, idx=idx, n=n, gamma=gamma, window=window)
 
     # ------------------------------------------------------------------ HDF5
 

@@ -100,9 +100,11 @@ class SacLearner:
         alpha = self.log_alpha.exp().detach()  # (R,)
 
         # Eq. (17): U_q = r + gamma V_target(S'); L = E[(Q_i(S, A) - U_q)^2], i = 0, 1
+        # (n-step samples: r is the discounted m-step sum and gamma becomes gamma^m, b.discount)
         with torch.no_grad():
             v_next = self.vf_target(b.next_state).squeeze(-1)  # (R, B)
-            u_q = b.reward + cfg.gamma * (1.0 - b.done) * v_next
+            gamma = cfg.gamma if b.discount is None else b.discount
+            u_q = b.reward + gamma * (1.0 - b.done) * v_next
         q = self._q(b.state, b.action)  # (R, 2, B)
         qf_loss = _masked_mean(((q - u_q[:, None]) ** 2).sum(1), w)  # (R,)
         self.qf_opt.zero_grad(set_to_none=True)
