@@ -9,7 +9,7 @@ For a swarm of 1 leader + 1 wingman (n_uavs=2) and 1 leader + 4 wingmen (n_uavs=
 * the real learner: `SacLearner(n_uavs=N, cfg=SacConfig(), seed)`; one "joint update" is one
   call of `update`, which updates every role (leader and the shared wingman networks) at once.
   The timed loop is what training pays per update:
-  `learner.update(role_batch(*replay.sample_n_step(128, rng, n=3, ...)))` (the default
+  `learner.update(sample_batch(replay, cfg, rng))`: 3-step samples (the default
   `sac.n_step = 3`; `replay.sample` when it is 1), on a `Replay(capacity=20000)` filled with a
   few thousand random transitions first, chained as consecutive steps. The update-only rate (batches built
   before the timed loop, a ring of them reused) is reported beside it.
@@ -60,7 +60,7 @@ from torch import nn
 from common import machine_info as base_machine_info, rounded, summarize, usable_cpus  # benchmarks/common.py
 from swarmctl.config import SacConfig
 from swarmctl.env.observations import OBS_DIM
-from swarmctl.learner.batch import role_batch
+from swarmctl.learner.batch import sample_batch
 from swarmctl.learner.nets import actor_head, squashed_gaussian
 from swarmctl.learner.replay import Replay, ReplaySample
 from swarmctl.learner.sac import ACT_DIM, SacLearner
@@ -141,12 +141,8 @@ class Joint:
         self.k = 0
 
     def _batch(self):
-        """A role batch as the trainer builds it (`Trainer.update_once`: n-step samples by default)."""
-        cfg = self.learner.cfg
-        if cfg.n_step == 1:
-            return role_batch(self.replay.sample(BATCH_SIZE, self.rng), self.rng)
-        sample, discount = self.replay.sample_n_step(BATCH_SIZE, self.rng, n=cfg.n_step, gamma=cfg.gamma)
-        return role_batch(sample, self.rng, discount)
+        """A role batch as the trainer builds it (`sample_batch`: n-step samples by default)."""
+        return sample_batch(self.replay, self.learner.cfg, self.rng)
 
     def full(self) -> None:
         self.learner.update(self._batch())
@@ -472,7 +468,7 @@ def main(argv: list[str] | None = None) -> int:
         "statistic": "median",
         "quick": bool(args.quick),
         "seed": args.seed,
-        "joint_update": "SacLearner.update(role_batch(*replay.sample_n_step(128, rng, n=3)), ...): every role once",
+        "joint_update": "SacLearner.update(sample_batch(replay, SacConfig(), rng)), 3-step samples: every role once",
         "naive_update": "per agent (leader + each wingman) nn.Linear nets and Adams, agents updated in a Python loop",
         "machine": machine,
         "results": results,

@@ -24,7 +24,7 @@ from swarmctl.config import Config, config_from_dict, to_toml
 from swarmctl.env import SwarmEnv
 from swarmctl.env.observations import obs_dim
 from swarmctl.errors import SwarmctlError
-from swarmctl.learner.batch import N_ROLES, role_batch
+from swarmctl.learner.batch import N_ROLES, sample_batch
 from swarmctl.learner.maddpg import MaddpgLearner
 from swarmctl.learner.noise import OUNoise
 from swarmctl.learner.replay import Replay
@@ -262,13 +262,7 @@ class Trainer:
 
     def update_once(self) -> None:
         """One learner update on a replay sample; its statistics accumulate until the next record."""
-        sac = self.cfg.sac
-        if sac.n_step == 1:
-            batch = role_batch(self.replay.sample(sac.batch_size, self.rng), self.rng)
-        else:
-            sample, discount = self.replay.sample_n_step(sac.batch_size, self.rng, n=sac.n_step, gamma=sac.gamma, window=self.chain_window)
-            batch = role_batch(sample, self.rng, discount)
-        stats = self.learner.update(batch)
+        stats = self.learner.update(sample_batch(self.replay, self.cfg.sac, self.rng, window=self.chain_window))
         self.updates += 1
         for key, value in asdict(stats).items():
             self._stats_sum[key] = self._stats_sum.get(key, 0.0) + value

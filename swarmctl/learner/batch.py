@@ -12,7 +12,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from swarmctl.learner.replay import ReplaySample
+from swarmctl.config import SacConfig
+from swarmctl.learner.replay import Replay, ReplaySample
 
 N_ROLES = 2
 
@@ -80,3 +81,13 @@ def role_batch(sample: ReplaySample, rng: np.random.Generator, discount: np.ndar
         weight=stack(sample.valid[:, 0], sample.valid[rows, k]),
         discount=None if discount is None else stack(discount, discount),
     )
+
+
+def sample_batch(replay: Replay, cfg: SacConfig, rng: np.random.Generator, *, window: int = 1) -> RoleBatch:
+    """The role batch of one update: `cfg.batch_size` replay rows as `cfg.n_step`-step
+    transitions (one-step ones, discount None, when it is 1). window: streams interleaved in
+    the replay (`Replay.sample_n_step`)."""
+    if cfg.n_step == 1:
+        return role_batch(replay.sample(cfg.batch_size, rng), rng)
+    sample, discount = replay.sample_n_step(cfg.batch_size, rng, n=cfg.n_step, gamma=cfg.gamma, window=window)
+    return role_batch(sample, rng, discount)

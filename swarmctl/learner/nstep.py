@@ -41,11 +41,11 @@ def follow_chains(
     alive = np.ones(len(idx), dtype=bool)
     newest = (position - 1) % cap
     ahead = (newest - idx) % cap if size == cap else newest - idx  # rows written after each sampled row
+    offsets = np.arange(1, window + 1)
     for j in range(1, n):
         alive &= ~data["terminated"][last].any(axis=1) & ~data["truncated"][last]
         if not alive.any():
             break
-        offsets = np.arange(1, window + 1)
         cand = (last[:, None] + offsets) % cap  # (B, W)
         gone = (cand - idx[:, None]) % cap  # distance from the sampled row
         avail = gone <= ahead[:, None]
