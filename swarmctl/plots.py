@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 
 from swarmctl.errors import SwarmctlError  # noqa: E402
 from swarmctl.report import run_file_path  # noqa: E402
-from swarmctl.store.runfile import RunFile  # noqa: E402
+from swarmctl.store.runfile import RunFile, read_run  # noqa: E402
 
 KINDS = ("curves", "trajectory", "coordination", "sweep")
 
@@ -37,11 +37,7 @@ def moving_average(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def _episodes(path: Path) -> dict[str, np.ndarray]:
-    run = RunFile.open(run_file_path(path))
-    try:
-        eps = run.episodes()
-    finally:
-        run.close()
+    eps = read_run(run_file_path(path), RunFile.episodes)
     if "episode" not in eps or len(eps["episode"]) == 0:
         raise SwarmctlError(f"{path} has no episodes to plot")
     n = min(len(v) for v in eps.values())
@@ -89,20 +85,20 @@ def _eval_group(f, label: str | None):
 
 def trajectory_data(path: Path, *, label: str | None = None, cell: str | None = None) -> dict:
     """The stored trajectories of an evaluation cell (default: the newest eval, its first cell)."""
-    run = RunFile.open(run_file_path(path))
-    try:
-        label, g = _eval_group(run.f, label)
+
+    def read(run: RunFile) -> dict:
+        name, g = _eval_group(run.f, label)
         cells = [k for k in g if "trajectory" in g[k]]
         if not cells:
-            raise SwarmctlError(f"evaluation {label!r} stored no trajectories")
-        cell = cell or cells[0]
-        if cell not in cells:
-            raise SwarmctlError(f"evaluation {label!r} has no cell {cell!r} (has: {', '.join(cells)})")
-        out = {k: v[...] for k, v in g[cell]["trajectory"].items()}
-        out.update(label=label, cell=cell, steps=g[cell]["steps"][...], outcome=g[cell]["outcome"][...])
+            raise SwarmctlError(f"evaluation {name!r} stored no trajectories")
+        chosen = cell or cells[0]
+        if chosen not in cells:
+            raise SwarmctlError(f"evaluation {name!r} has no cell {chosen!r} (has: {', '.join(cells)})")
+        out = {k: v[...] for k, v in g[chosen]["trajectory"].items()}
+        out.update(label=name, cell=chosen, steps=g[chosen]["steps"][...], outcome=g[chosen]["outcome"][...])
         return out
-    finally:
-        run.close()
+
+    return read_run(run_file_path(path), read)
 
 
 def plot_trajectory(path: Path, *, label: str | None = None, cell: str | None = None, episode: int = 0):
@@ -156,12 +152,12 @@ def plot_coordination(path: Path, *, label: str | None = None, cell: str | None 
 def sweep_data(path: Path, *, label: str | None = None) -> dict:
     """Per obstacle count of an evaluation (its first wingmen count): collisions (J_CN, summed
     over episodes) and abruptness (J_A, mean)."""
-    run = RunFile.open(run_file_path(path))
-    try:
-        label, g = _eval_group(run.f, label)
-        cells = json.loads(g.attrs["summary_json"])
-    finally:
-        run.close()
+
+    def read(run: RunFile) -> tuple[str, list]:
+        name, g = _eval_group(run.f, label)
+        return name, json.loads(g.attrs["summary_json"])
+
+    label, cells = read_run(run_file_path(path), read)
     k = cells[0]["wingmen"]
     rows = sorted((c for c in cells if c["wingmen"] == k), key=lambda c: c["obstacles"])
     return {"label": label, "wingmen": k, "obstacles": np.array([c["obstacles"] for c in rows]),

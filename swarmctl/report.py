@@ -17,7 +17,7 @@ import numpy as np
 from swarmctl.config import config_from_dict
 from swarmctl.errors import SwarmctlError
 from swarmctl.store.evalstore import load_evals
-from swarmctl.store.runfile import RunFile
+from swarmctl.store.runfile import RunFile, read_run
 
 
 def run_file_path(path: Path) -> Path:
@@ -56,46 +56,47 @@ def _binned(eps: dict, learner: dict, n: int, bins: int) -> list[dict]:
 def inspect_run(path: Path, *, bins: int = 10) -> dict:
     """Config summary, binned training progress, checkpoints, replay, restarts and evaluations."""
     h5 = run_file_path(path)
-    run = RunFile.open(h5, mode="r")
-    try:
-        f = run.f
-        try:
-            cfg = config_from_dict(tomllib.loads(run.config_toml))
-        except (tomllib.TOMLDecodeError, SwarmctlError) as err:
-            raise SwarmctlError(f"{h5}: the stored config is not valid ({err})") from None
-        eps = {k: v[...] for k, v in f["episodes"].items()} if "episodes" in f else {}
-        learner = {k: v[...] for k, v in f["learner"].items()} if "learner" in f else {}
-        n = min((len(v) for v in eps.values()), default=0)
-        eps = {k: v[:n] for k, v in eps.items()}
-        counters = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f["counters"].attrs.items()} if "counters" in f else {}
-        replay = dict(f["replay"].attrs) if "replay" in f else {}
-        restarts = []
-        if "restarts" in f:
-            r = f["restarts"]
-            for i in range(len(r["worker"])):
-                restarts.append({"worker": int(r["worker"][i]), "episode": int(r["episode"][i]),
-                                 "reason": bytes(r["reason"][i]).decode(errors="replace")})
-        evals = load_evals(f)
-        info = {
-            "path": str(h5), "format": str(f.attrs.get("format")), "swarmctl_version": str(f.attrs.get("swarmctl_version")),
-            "created": str(f.attrs.get("created")), "algo": run.algo,
-            "config": {"wingmen": cfg.env.wingmen, "obstacles": cfg.env.obstacles, "dt": cfg.env.dt, "scenario": cfg.env.scenario,
-                       "reward": cfg.env.reward, "episodes_target": cfg.train.episodes, "seed": cfg.train.seed,
-                       "updates_per_step": cfg.train.updates_per_step, "batch_size": cfg.sac.batch_size, "gamma": cfg.sac.gamma,
-                       "n_step": cfg.sac.n_step},
-            "progress": {"episodes": n, "success_last_100": float(eps["success"][-100:].mean()) if n else None,
-                         "env_steps": int(eps["env_steps"][-1]) if n else 0, "updates": int(eps["updates"][-1]) if n else 0,
-                         "wall_time_s": float(eps["wall_time"][-1]) if n else 0.0, "bins": _binned(eps, learner, n, bins) if n else []},
-            "counters": counters,
-            "replay": {"capacity": int(replay.get("capacity", 0)), "size": int(replay.get("size", 0)),
-                       "committed": int(replay.get("committed", 0))} if replay else None,
-            "fragments": int(len(f["fragments/worker"])) if "fragments" in f else 0,
-            "restarts": restarts,
-            "evals": evals,
-        }
-    finally:
-        run.close()
+    info = read_run(h5, lambda run: _gather(run, h5, bins))
     info["checkpoints"] = _checkpoints(h5.parent / "checkpoints")
+    return info
+
+
+def _gather(run: RunFile, h5: Path, bins: int) -> dict:
+    f = run.f
+    try:
+        cfg = config_from_dict(tomllib.loads(run.config_toml))
+    except (tomllib.TOMLDecodeError, SwarmctlError) as err:
+        raise SwarmctlError(f"{h5}: the stored config is not valid ({err})") from None
+    eps = {k: v[...] for k, v in f["episodes"].items()} if "episodes" in f else {}
+    learner = {k: v[...] for k, v in f["learner"].items()} if "learner" in f else {}
+    n = min((len(v) for v in eps.values()), default=0)
+    eps = {k: v[:n] for k, v in eps.items()}
+    counters = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f["counters"].attrs.items()} if "counters" in f else {}
+    replay = dict(f["replay"].attrs) if "replay" in f else {}
+    restarts = []
+    if "restarts" in f:
+        r = f["restarts"]
+        for i in range(len(r["worker"])):
+            restarts.append({"worker": int(r["worker"][i]), "episode": int(r["episode"][i]),
+                             "reason": bytes(r["reason"][i]).decode(errors="replace")})
+    evals = load_evals(f)
+    info = {
+        "path": str(h5), "format": str(f.attrs.get("format")), "swarmctl_version": str(f.attrs.get("swarmctl_version")),
+        "created": str(f.attrs.get("created")), "algo": run.algo,
+        "config": {"wingmen": cfg.env.wingmen, "obstacles": cfg.env.obstacles, "dt": cfg.env.dt, "scenario": cfg.env.scenario,
+                   "reward": cfg.env.reward, "episodes_target": cfg.train.episodes, "seed": cfg.train.seed,
+                   "updates_per_step": cfg.train.updates_per_step, "batch_size": cfg.sac.batch_size, "gamma": cfg.sac.gamma,
+                   "n_step": cfg.sac.n_step},
+        "progress": {"episodes": n, "success_last_100": float(eps["success"][-100:].mean()) if n else None,
+                     "env_steps": int(eps["env_steps"][-1]) if n else 0, "updates": int(eps["updates"][-1]) if n else 0,
+                     "wall_time_s": float(eps["wall_time"][-1]) if n else 0.0, "bins": _binned(eps, learner, n, bins) if n else []},
+        "counters": counters,
+        "replay": {"capacity": int(replay.get("capacity", 0)), "size": int(replay.get("size", 0)),
+                   "committed": int(replay.get("committed", 0))} if replay else None,
+        "fragments": int(len(f["fragments/worker"])) if "fragments" in f else 0,
+        "restarts": restarts,
+        "evals": evals,
+    }
     return info
 
 

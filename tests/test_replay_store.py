@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import time
+
 import h5py
 import numpy as np
 import pytest
@@ -10,7 +14,7 @@ import torch
 from swarmctl.errors import SwarmctlError
 from swarmctl.learner.replay import FIELDS, Replay
 from swarmctl.store.checkpoints import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from swarmctl.store.runfile import RunFile
+from swarmctl.store.runfile import RunFile, read_run
 
 
 def rows(rng, n, n_uavs=2):
@@ -101,6 +105,70 @@ def test_damaged_run_files_are_refused(tmp_path):
         RunFile.open(other)
     with pytest.raises(SwarmctlError, match="no run file"):
         RunFile.open(tmp_path / "missing.h5")
+
+
+WRITER = """
+import sys, numpy as np
+from pathlib import Path
+from swarmctl.store.runfile import RunFile
+run = RunFile.open(Path(sys.argv[1]), mode="r+")
+for i in range(10**9):
+    run.append_episodes({"episode": np.array([i]), "success": np.array([True]), "x": np.random.rand(1, 7)})
+    run.append("learner", {f"k{i % 13}": np.random.rand(3)})
+    run.set_counters(episodes=i)
+"""
+
+
+def test_read_run_never_fails_on_a_file_being_written(tmp_path):
+    # an unlocked read of a live file lands in a half-written flush every few hundred reads
+    path = tmp_path / "live.h5"
+    RunFile.create(path, algo="masac-ca", config_toml="").close()
+    writer = subprocess.Popen([sys.executable, "-c", WRITER, str(path)])
+
+    def read(run):
+        return {k: v[...] for g in ("episodes", "learner") for k, v in run.f[g].items()}, dict(run.f["counters"].attrs)
+
+    try:
+        time.sleep(0.5)
+        reads, deadline = 0, time.time() + 4
+        while time.time() < deadline:
+            eps, _ = read_run(path, read)
+            assert len(eps["episode"]) > 0
+            reads += 1
+        assert writer.poll() is None and reads > 100
+    finally:
+        writer.kill()
+        writer.wait()
+
+
+def test_read_run_fails_fast_on_a_damaged_file_and_passes_user_errors_through(tmp_path):
+    path = tmp_path / "run.h5"
+    RunFile.create(path, algo="masac-ca", config_toml="").close()
+    calls = []
+
+    def torn(run):
+        calls.append(1)
+        raise RuntimeError("Unable to get group info (addr overflow)")
+
+    t0 = time.monotonic()
+    with pytest.raises(SwarmctlError, match=r"run.h5 could not be read \(RuntimeError: Unable to get group info"):
+        read_run(path, torn)
+    assert time.monotonic() - t0 < 2 and 2 <= len(calls) <= 10  # a file that does not change is not waited on
+
+    def refuse(run):
+        calls.append(1)
+        raise SwarmctlError("no episodes")
+
+    calls.clear()
+    with pytest.raises(SwarmctlError, match="^no episodes$"):
+        read_run(path, refuse)
+    assert len(calls) == 1
+    truncated = tmp_path / "truncated.h5"
+    truncated.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(SwarmctlError, match="not a readable HDF5"):
+        read_run(truncated, refuse)
+    with pytest.raises(SwarmctlError, match="no run file"):
+        read_run(tmp_path / "missing.h5", refuse)
 
 
 def test_checkpoint_round_trip_and_safety(tmp_path):

@@ -26,16 +26,12 @@ def compare(
     (--json: a list of {run, algo, label, cells})."""
     from swarmctl.report import run_file_path
     from swarmctl.store.evalstore import load_evals
-    from swarmctl.store.runfile import RunFile
+    from swarmctl.store.runfile import read_run
 
     entries: list[dict] = []
     with user_errors():
         for path in runs:
-            run = RunFile.open(run_file_path(path))
-            try:
-                evals, algo = load_evals(run.f), run.algo
-            finally:
-                run.close()
+            evals, algo = read_run(run_file_path(path), lambda run: (load_evals(run.f), run.algo))
             if not evals:
                 raise SwarmctlError(f"{path} has no stored evaluation (run `swarmctl eval --run {path}` first)")
             name = label or max(evals, key=lambda k: str(evals[k]["attrs"].get("created", "")))

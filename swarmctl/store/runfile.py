@@ -5,14 +5,15 @@ Layout (docs/run-format.md): root attributes `format`, `swarmctl_version`, `algo
 `EpisodeRecords` plus `episode`, `wall_time`, `env_steps`, `updates`; group `learner/` with
 per-episode means of the update statistics; group `replay/` (see `Replay.attach`); group
 `counters` attributes. Every append is followed by a flush, so a killed writer leaves a
-readable file.
+readable file. Readers go through `read_run`, which retries a read that caught a live
+writer halfway through a flush.
 """
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, TypeVar
 
 import h5py
 import numpy as np
@@ -21,6 +22,9 @@ from swarmctl import __version__
 from swarmctl.errors import SwarmctlError
 
 FORMAT = "swarmctl-run-1"
+T = TypeVar("T")
+# what h5py raises on a file whose metadata is half written (e.g. "addr overflow", bad heap)
+_TORN_READ = (OSError, RuntimeError, KeyError, ValueError)
 
 
 def _append(group: h5py.Group, name: str, values: np.ndarray) -> None:
@@ -151,7 +155,51 @@ class RunFile:
         return {name: ds[...] for name, ds in self.f["episodes"].items()}
 
     def close(self) -> None:
-        """Flush and close (idempotent)."""
+        """Flush (if writable) and close (idempotent)."""
         if self.f.id.valid:
-            self.f.flush()
+            if self.f.mode != "r":
+                self.f.flush()
             self.f.close()
+
+
+def _signature(path: Path) -> tuple[int, int] | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_size, st.st_mtime_ns
+
+
+def read_run(path: Path, fn: Callable[[RunFile], T], *, patience_s: float = 5.0, still_s: float = 0.25) -> T:
+    """`fn(run)` on the run file at `path` opened read-only, and its result.
+
+    Readers take no lock, so a read can land in the middle of a live writer's flush and see
+    half-written metadata (h5py raises e.g. "addr overflow"). Such a read is retried as long
+    as the file keeps changing, for up to `patience_s` seconds; a file that stays the same
+    for `still_s` seconds and still cannot be read (truncated, corrupt) is a SwarmctlError
+    naming it at once. A SwarmctlError raised by `fn` itself is passed through untouched.
+    """
+    if not path.is_file():
+        raise SwarmctlError(f"no run file at {path}")
+    start = time.monotonic()
+    last_sig, still_since = _signature(path), time.monotonic()
+    while True:
+        try:
+            run = RunFile.open(path, mode="r")  # a torn superblock reads as "not a readable HDF5 file"
+        except SwarmctlError as err:
+            failure: Exception = err
+        else:
+            try:
+                return fn(run)
+            except SwarmctlError:
+                raise
+            except _TORN_READ as err:
+                failure = SwarmctlError(f"{path} could not be read ({err.__class__.__name__}: {err})")
+            finally:
+                run.close()
+        now, sig = time.monotonic(), _signature(path)
+        if sig != last_sig:
+            last_sig, still_since = sig, now
+        if now - start > patience_s or now - still_since >= still_s:
+            raise failure
+        time.sleep(0.05)
