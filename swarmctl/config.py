@@ -85,6 +85,7 @@ class EnvConfig:
     eval_dt: float = 0.1  # Delta t in evaluation (s)
     wingmen: int = 1  # K = N - 1
     obstacles: int = 1  # number of circular zones
+    obstacles_max: int = 0  # > 0: each episode draws its zone count from obstacles..obstacles_max (not in the paper)
     obstacle_radius: float = 200.0  # R_O / d_O (20 px)
     obstacle_speed: float = 0.0  # m/s; > 0 makes obstacles move (dynamic obstacle)
     goal_radius: float = 400.0  # D1 (40 px)
@@ -109,6 +110,12 @@ class EnvConfig:
         _non_negative(self, "obstacle_speed", "goal_perturb_sigma")
         _check(self.wingmen >= 1, "wingmen", f"must be >= 1, got {self.wingmen}")
         _check(self.obstacles >= 0, "obstacles", f"must be >= 0, got {self.obstacles}")
+        _check(
+            self.obstacles_max == 0 or self.obstacles_max >= self.obstacles,
+            "obstacles_max",
+            f"must be 0 (off) or >= obstacles ({self.obstacles}), got {self.obstacles_max}",
+        )
+        _check(self.obstacles_max == 0 or self.obstacles >= 1, "obstacles", "must be >= 1 when obstacles_max > 0")
         _check(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
         _check(self.arrival_window > 0, "arrival_window", f"must be > 0, got {self.arrival_window}")
         _check(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}, got {self.scenario!r}")
@@ -119,6 +126,11 @@ class EnvConfig:
             "goal_perturb_start",
             f"must satisfy 0 <= start <= goal_perturb_end ({self.goal_perturb_end})",
         )
+
+    @property
+    def zone_slots(self) -> int:
+        """M, the zone arrays' width: `obstacles`, or `obstacles_max` when counts vary."""
+        return max(self.obstacles, self.obstacles_max)
 
 
 @dataclass(frozen=True, kw_only=True)

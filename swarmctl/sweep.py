@@ -80,7 +80,7 @@ class CellResult:
 def cell_env(policy, wingmen: int, obstacles: int, *, dt: float, scenario: str | None, perturb_goal: bool):
     """The policy's EnvConfig for one cell."""
     env = policy.cfg.env
-    return replace(env, wingmen=wingmen, obstacles=obstacles, dt=dt, scenario=scenario or env.scenario,
+    return replace(env, wingmen=wingmen, obstacles=obstacles, obstacles_max=0, dt=dt, scenario=scenario or env.scenario,
                    goal_perturb=perturb_goal or env.goal_perturb)
 
 

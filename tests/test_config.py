@@ -34,6 +34,8 @@ def test_paper_values_in_si_units():
     unit = load_config(ROOT / "configs" / "unit-weights.toml")
     assert unit.reward.leader.weights.vector() == unit.reward.wingman.weights.vector() == (1.0,) * 10
     assert unit.env == cfg.env and unit.reward.leader.goal_reward == cfg.reward.leader.goal_reward
+    mixed = load_config(ROOT / "configs" / "mixed-density.toml")
+    assert mixed.env == dataclasses.replace(cfg.env, obstacles_max=5) and mixed.env.zone_slots == 5 and mixed.sac == cfg.sac
 
 
 def test_toml_round_trip():

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
+from swarmctl.config import Config, EnvConfig
 from swarmctl.env import OUTCOMES, EpisodeRecords
 from swarmctl.env.observations import OBS_BOUND
 from swarmctl.env.scenarios import GOAL_CLEARANCE, START_CLEARANCE
+from swarmctl.errors import ConfigError
+from swarmctl.sweep import cell_env
 from tests.helpers import make_env, scenario
 
 
@@ -173,6 +178,33 @@ def test_static_obstacles_do_not_move():
     rows_alive = env.obst_pos.copy()
     res = env.step(np.zeros((4, 2, 2)))
     np.testing.assert_array_equal(env.obst_pos[~res.done], rows_alive[~res.done])
+
+
+@pytest.mark.parametrize("speed", [0.0, 300.0])
+def test_varying_zone_counts_park_the_unused_slots(speed):
+    env = make_env(n_envs=400, obstacles=1, obstacles_max=4, obstacle_speed=speed, dt=1.0, auto_reset=False)
+    env.reset(seed=3)
+    assert env.obst_pos.shape == (400, 4, 2)
+    in_plane = (env.obst_pos[..., 0] >= 0) & (env.obst_pos[..., 1] >= 0)  # (400, 4)
+    counts = in_plane.sum(axis=1)
+    assert set(counts.tolist()) == {1, 2, 3, 4} and min(np.bincount(counts)[1:]) > 60  # uniform over 1..4
+    assert (in_plane == (np.arange(4) < counts[:, None])).all()  # the first c slots are in play
+    parked = env.obst_pos[~in_plane].copy()
+    obs0 = env.obs.copy()
+    for _ in range(30):
+        res = env.step(np.zeros((400, 2, 2)))
+        assert (np.abs(env.obst_pos[~in_plane] - parked) == 0).all()  # parked slots never move (nor bounce)
+    # the observed zone is always one in play: its coordinates lie inside the plane's [-1, 1] scale
+    assert (np.abs(obs0[..., 6:8]) <= 1.0).all() and (np.abs(res.next_obs[..., 6:8]) <= 1.0).all()
+    assert res.done.any() and not res.done.all()
+    with pytest.raises(ConfigError, match="obstacles_max: must be 0 \\(off\\) or >= obstacles \\(3\\)"):
+        make_env(obstacles=3, obstacles_max=2)
+    with pytest.raises(ConfigError, match="obstacles: must be >= 1 when obstacles_max > 0"):
+        make_env(obstacles=0, obstacles_max=2)  # an episode without zones would observe a parked one
+    # an evaluation cell flies exactly its count, whatever range the policy was trained on
+    trained = SimpleNamespace(cfg=Config(env=EnvConfig(obstacles=1, obstacles_max=5)))
+    cell = cell_env(trained, 2, 7, dt=0.1, scenario=None, perturb_goal=False)
+    assert (cell.obstacles, cell.obstacles_max, cell.zone_slots, cell.wingmen) == (7, 0, 7, 2)
 
 
 def test_goal_perturbation_only_in_frames_80_to_180():

@@ -18,7 +18,7 @@ from swarmctl.env import metrics as M
 from swarmctl.env.geometry import norm2, segment_distance, wrap_angle
 from swarmctl.env.observations import nearest_obstacle, obs_dim, observe
 from swarmctl.env.rewards import REWARD_FUNCTIONS, StepContext
-from swarmctl.env.scenarios import GENERATORS, Layout, layout_from_placement
+from swarmctl.env.scenarios import Layout, generate, layout_from_placement
 from swarmctl.errors import ActionError
 
 
@@ -110,7 +110,7 @@ class SwarmEnv:
         self.done = np.zeros(n, dtype=bool)
         self.goal = np.zeros((n, 2))
         self.goal_base = np.zeros((n, 2))
-        m = self._placement.obst_pos.shape[1] if self._placement is not None else self.cfg.obstacles
+        m = self._placement.obst_pos.shape[1] if self._placement is not None else self.cfg.zone_slots
         self.obst_pos = np.zeros((n, m, 2))
         self.obst_radius = np.ones((n, m))
         self.obst_vel = np.zeros((n, m, 2))
@@ -131,7 +131,7 @@ class SwarmEnv:
 
     def _reset_rows(self, idx: np.ndarray) -> None:
         k = idx.size
-        layout = self._placement.repeat(k) if self._placement is not None else GENERATORS[self.cfg.scenario](self.rng, k, self.cfg)
+        layout = self._placement.repeat(k) if self._placement is not None else generate(self.rng, k, self.cfg)
         self.pos[idx] = layout.pos
         self.heading[idx] = layout.heading
         self.speed[idx] = layout.speed
@@ -201,7 +201,8 @@ class SwarmEnv:
         if cfg.obstacle_speed > 0:
             obst = obst + self.obst_vel * dt
             size = np.array([cfg.width, cfg.height])
-            out_lo, out_hi = obst < 0.0, obst > size
+            moving = (self.obst_vel != 0.0).any(axis=-1, keepdims=True)  # parked slots stay parked
+            out_lo, out_hi = (obst < 0.0) & moving, (obst > size) & moving
             self.obst_vel = np.where(out_lo | out_hi, -self.obst_vel, self.obst_vel)
             obst = np.where(out_lo, -obst, np.where(out_hi, 2.0 * size - obst, obst))
         goal = self.goal

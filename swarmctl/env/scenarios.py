@@ -24,6 +24,8 @@ PLANE_MARGIN = 500.0  # starts and goals stay this far inside the plane
 MIN_GOAL_DISTANCE = 3000.0  # random scenario: leader start to goal
 WINGMAN_RING = (300.0, 1000.0)  # random scenario: wingman start distance from the leader
 
+PARKED = -1.0e9  # m: both coordinates of a zone slot an episode does not use (varying counts)
+
 KIND_NFZ, KIND_JAMMING = 0, 1
 KINDS = {"nfz": KIND_NFZ, "jamming": KIND_JAMMING}
 
@@ -112,7 +114,7 @@ def paper_layout(rng: np.random.Generator, k: int, cfg: EnvConfig) -> Layout:
     y 6000-6500; the first obstacle at x 3500, y 3500-4000. Extra obstacles (density sweeps)
     are uniform in x 1000-7000, y 2000-7000, clear of starts and goal.
     """
-    n, m = cfg.wingmen + 1, cfg.obstacles
+    n, m = cfg.wingmen + 1, cfg.zone_slots
     pos = np.empty((k, n, 2))
     pos[:, 0] = _uniform_box(rng, (k,), (3000.0, 4000.0), (2500.0, 3000.0))
     pos[:, 1:] = _uniform_box(rng, (k, n - 1), (4000.0, 5000.0), (2500.0, 3000.0))
@@ -137,7 +139,7 @@ def random_layout(rng: np.random.Generator, k: int, cfg: EnvConfig) -> Layout:
     apart; wingmen 300-1000 m from the leader; obstacles uniform over the plane, their rims
     START_CLEARANCE from every start and GOAL_CLEARANCE from the goal circle.
     """
-    n, m = cfg.wingmen + 1, cfg.obstacles
+    n, m = cfg.wingmen + 1, cfg.zone_slots
     bx = (PLANE_MARGIN, cfg.width - PLANE_MARGIN)
     by = (PLANE_MARGIN, cfg.height - PLANE_MARGIN)
     if math.hypot(bx[1] - bx[0], by[1] - by[0]) < MIN_GOAL_DISTANCE:
@@ -170,6 +172,20 @@ def random_layout(rng: np.random.Generator, k: int, cfg: EnvConfig) -> Layout:
 
 
 GENERATORS = {"paper": paper_layout, "random": random_layout}
+
+
+def generate(rng: np.random.Generator, k: int, cfg: EnvConfig) -> Layout:
+    """k episodes of `cfg.scenario`. With `cfg.obstacles_max` > 0 each episode keeps the first
+    c ~ U{obstacles .. obstacles_max} of its M = obstacles_max zones and parks the rest at
+    (PARKED, PARKED) m, still and out of reach (never nearest, never hit, never observed while
+    one zone is in play); with 0 the draws are exactly those of a fixed count."""
+    layout = GENERATORS[cfg.scenario](rng, k, cfg)
+    if cfg.obstacles_max > 0:
+        counts = rng.integers(cfg.obstacles, cfg.obstacles_max + 1, k)
+        unused = np.arange(cfg.zone_slots)[None, :] >= counts[:, None]  # (k, M)
+        layout.obst_pos[unused] = PARKED
+        layout.obst_vel[unused] = 0.0
+    return layout
 
 
 # ----------------------------------------------------------------------------- placement
