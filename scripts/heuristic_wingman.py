@@ -33,6 +33,7 @@ from swarmctl.config import TERMS
 from swarmctl.env import OUTCOMES
 from swarmctl.env.core import SwarmEnv
 from swarmctl.env.geometry import wrap_angle
+from swarmctl.env.observations import GOAL_SCALE, REL_SCALE
 from swarmctl.evaluation import evaluate
 from swarmctl.policy import load_policy
 from swarmctl.training import torch_threads
@@ -43,7 +44,9 @@ AVOID = 700.0  # m, zone-centre distance below which turns bend away from the zo
 
 
 def heuristic_wingmen(obs: np.ndarray, slot: np.ndarray, cfg, dt: float, switch: float) -> np.ndarray:
-    """Actions (n, K, 2) in [-1, 1] for the wingmen's observations obs (n, K, 10).
+    """Actions (n, K, 2) in [-1, 1] for the wingmen's observations obs (n, K, 10), in the
+    "paper" or the "relative" layout (`cfg.observation`; the goal and zone are turned back
+    into plane coordinates from the wingman's own position and heading).
 
     slot (K, 2) m: each wingman's slot offset from the leader; cfg: EnvConfig (plane size,
     wingman kinematics); dt s; switch m: leader-to-goal distance at which wingmen head for the goal.
@@ -52,8 +55,15 @@ def heuristic_wingmen(obs: np.ndarray, slot: np.ndarray, cfg, dt: float, switch:
     x, y = (obs[..., 0] + 1) * w / 2, (obs[..., 1] + 1) * h / 2
     psi = obs[..., 2] * np.pi
     v = wm.speed_min + (obs[..., 3] + 1) * (wm.speed_max - wm.speed_min) / 2
-    gx, gy = (obs[..., 4] + 1) * w / 2, (obs[..., 5] + 1) * h / 2
-    ox, oy = (obs[..., 6] + 1) * w / 2, (obs[..., 7] + 1) * h / 2
+    if cfg.observation == "relative":
+        c, s = np.cos(psi), np.sin(psi)
+        f, left = obs[..., 4] * GOAL_SCALE, obs[..., 5] * GOAL_SCALE
+        gx, gy = x + f * c - left * s, y + f * s + left * c
+        f, left = obs[..., 6] * REL_SCALE, obs[..., 7] * REL_SCALE
+        ox, oy = x + f * c - left * s, y + f * s + left * c
+    else:
+        gx, gy = (obs[..., 4] + 1) * w / 2, (obs[..., 5] + 1) * h / 2
+        ox, oy = (obs[..., 6] + 1) * w / 2, (obs[..., 7] + 1) * h / 2
     lx, ly = (obs[..., 8] + 1) * w / 2, (obs[..., 9] + 1) * h / 2
     d_own, d_lead = np.hypot(gx - x, gy - y), np.hypot(gx - lx, gy - ly)
     sx, sy = lx + slot[None, :, 0], ly + slot[None, :, 1]
@@ -94,8 +104,8 @@ def main() -> None:
     args = ap.parse_args()
     torch_threads()
     pol = load_policy(args.run)
-    if pol.learner is None or pol.cfg.env.observation != "paper":
-        raise SystemExit("needs a SAC/MADDPG run with the paper's observation")
+    if pol.learner is None or pol.cfg.env.observation not in ("paper", "relative"):
+        raise SystemExit("needs a SAC/MADDPG run with the paper's or the relative observation")
     env_cfg = replace(pol.cfg.env, dt=args.dt)
     slot = SwarmEnv(env_cfg, pol.cfg.reward, n_envs=1, seed=0).slot_offset  # (K, 2), a constant of the formation
 

@@ -16,8 +16,9 @@ EVAL_SEED=${EVAL_SEED:-2026}
 # trained with the defaults (masac-ca-s*) and, like for like with the baselines, with one-step
 # targets (masac-ca-1step-s*, Eq. (17) as written); the baselines and masac-ca+ were not
 # retrained since and keep one-step targets. BASELINE_SET="" trains them with the defaults.
-# masac-ca-mixed-s* (session 6) is MASAC-CA trained on 1..5 zones per episode
-# (configs/mixed-density.toml) for the robustness test and the density sweep.
+# Session 6 ablations of MASAC-CA: masac-ca-rel-s* sees the goal and zone in its body frame
+# (`env.observation = "relative"`), masac-ca-mixed-s* trains on 1..5 zones per episode
+# (configs/mixed-density.toml).
 BASELINE_SET=${BASELINE_SET-"--set sac.n_step=1"}
 mkdir -p "$OUT" docs/figures
 
@@ -26,6 +27,7 @@ mkdir -p "$OUT" docs/figures
 jobs=()
 for seed in $SEEDS; do
   jobs+=("masac-ca masac-ca $seed" "masac-ca-1step masac-ca $seed $BASELINE_SET"
+         "masac-ca-rel masac-ca $seed --set env.observation=relative"
          "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml"
          "masac masac $seed $BASELINE_SET" "maddpg maddpg $seed $BASELINE_SET"
          "masac-ca+ masac-ca+ $seed --wingmen 2 $BASELINE_SET")

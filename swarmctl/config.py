@@ -35,7 +35,7 @@ TERMS = (
 SCENARIOS = ("paper", "random")
 ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 REWARDS = ("masac-ca", "masac-ca+", "masac")
-OBSERVATIONS = ("paper", "plus")  # the paper's 10 values per UAV | masac-ca+'s 16 (docs/model.md)
+OBSERVATIONS = ("paper", "plus", "relative")  # the paper's 10 values | masac-ca+'s 16 | 10 with goal and zone in the body frame
 
 
 def _check(ok: bool, key: str, message: str) -> None:
@@ -93,7 +93,7 @@ class EnvConfig:
     arrival_window: float = 10.0  # T_max (s): wingmen must arrive within this time of the leader
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
-    observation: str = "paper"  # "paper" (10 values) | "plus" (16: masac-ca+, not in the paper)
+    observation: str = "paper"  # "paper" (Section 3.3 (1)) | "plus" (16: masac-ca+) | "relative" (10, goal and zone in the body frame); not in the paper
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)

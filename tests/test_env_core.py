@@ -9,7 +9,7 @@ import pytest
 
 from swarmctl.config import Config, EnvConfig
 from swarmctl.env import OUTCOMES, EpisodeRecords
-from swarmctl.env.observations import OBS_BOUND
+from swarmctl.env.observations import OBS_BOUND, obs_fields
 from swarmctl.env.scenarios import GOAL_CLEARANCE, START_CLEARANCE
 from swarmctl.errors import ConfigError
 from swarmctl.sweep import cell_env
@@ -45,6 +45,21 @@ def test_observations_normalised_and_finite():
     # inside the plane positions map to [-1, 1]; speeds to [-1, 1]; flags are 0/1
     assert np.abs(env.obs[..., 3]).max() <= 1.0 + 1e-6
     assert set(np.unique(env.obs[:, 0, 8:10])) <= {0.0, 1.0}
+
+
+def test_relative_observation_puts_goal_and_zone_in_the_body_frame():
+    # leader at (5000, 4000) heading east, wingman 300 m behind it; goal 3 km east; zone 1.5 km east
+    paper, rel = make_env(), make_env(observation="relative")
+    a, b = paper.reset(scenario=scenario()), rel.reset(scenario=scenario())
+    np.testing.assert_array_equal(np.delete(a, [4, 5, 6, 7], axis=-1), np.delete(b, [4, 5, 6, 7], axis=-1))
+    np.testing.assert_allclose(b[0, 0, 4:8], [3000 / 5000, 0.0, 1500 / 2000, 0.0], atol=1e-6)  # ahead, on the axis
+    np.testing.assert_allclose(b[0, 1, 4:8], [3300 / 5000, 0.0, 1800 / 2000, 0.0], atol=1e-6)
+    # the same world turned: the leader heading north with the goal and zone to its left (west)
+    north = scenario(leader={"x": 5000.0, "y": 4000.0, "heading": np.pi / 2, "speed": 150.0},
+                     goal={"x": 2000.0, "y": 4000.0}, obstacles=[{"x": 5000.0, "y": 5500.0, "radius": 200.0}])
+    c = rel.reset(scenario=north)
+    np.testing.assert_allclose(c[0, 0, 4:8], [0.0, 3000 / 5000, 1500 / 2000, 0.0], atol=1e-6)
+    assert rel.obs_dim == 10 and obs_fields("relative")[0][4:8] == ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")
 
 
 def test_same_seed_same_rollout_different_seed_differs():
@@ -182,7 +197,7 @@ def test_static_obstacles_do_not_move():
 
 @pytest.mark.parametrize("speed", [0.0, 300.0])
 def test_varying_zone_counts_park_the_unused_slots(speed):
-    env = make_env(n_envs=400, obstacles=1, obstacles_max=4, obstacle_speed=speed, dt=1.0, auto_reset=False)
+    env = make_env(n_envs=400, obstacles=1, obstacles_max=4, obstacle_speed=speed, dt=1.0, auto_reset=False, observation="paper")
     env.reset(seed=3)
     assert env.obst_pos.shape == (400, 4, 2)
     in_plane = (env.obst_pos[..., 0] >= 0) & (env.obst_pos[..., 1] >= 0)  # (400, 4)

@@ -46,7 +46,7 @@ def test_plus_observation_values_by_hand():
     np.testing.assert_allclose(obs[0, 1:, 14], obs[0, 0, 3])  # leader speed as the leader sees it
     np.testing.assert_allclose(obs[0, 1:, 15], obs[0, 0, 2])
     np.testing.assert_array_equal(obs[0, 0, 10:], 0.0)  # the leader keeps the paper's observation
-    paper = make_env(wingmen=2, obstacles=0).reset(scenario=TWO)
+    paper = make_env(wingmen=2, obstacles=0, observation="paper").reset(scenario=TWO)
     np.testing.assert_array_equal(obs[..., :10], paper)  # the first ten values are the paper's
     assert obs_fields("plus") == (obs_fields("paper")[0] + LEADER_PLUS, obs_fields("paper")[1] + WINGMAN_PLUS)
 

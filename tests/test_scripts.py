@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.helpers import make_env, scenario
 
@@ -26,8 +27,9 @@ CHASE = scenario(
 )
 
 
-def test_hand_written_wingman_joins_its_slot_and_arrives_with_the_leader():
-    env = make_env(auto_reset=False)
+@pytest.mark.parametrize("observation", ["paper", "relative"])
+def test_hand_written_wingman_joins_its_slot_and_arrives_with_the_leader(observation):
+    env = make_env(auto_reset=False, observation=observation)
     obs = env.reset(scenario=CHASE)
     slot_dist = []
     while not env.done.all():

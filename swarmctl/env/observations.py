@@ -10,6 +10,12 @@ Leader:  six zeros (the leader keeps the paper's observation: anything it saw of
 Wingman: [own slot Q_k - self (2), nearest other UAV - self (2), leader v (scaled as the
           leader's own), leader psi / pi]
 
+"relative" (not in the paper; same 10 columns) replaces the goal's and the nearest zone's
+plane coordinates (columns 4-7) by their offsets from the UAV in its body frame
+(forward, left), the goal's divided by GOAL_SCALE = 5 km, the zone centre's by REL_SCALE:
+a zone straight ahead reads the same wherever it lies on the plane (docs/learning.md,
+session 6).
+
 Scaling (docs/model.md): x -> 2x/W - 1, y -> 2y/H - 1 (plane to [-1, 1]); psi -> psi/pi;
 v -> 2 (v - v_min)/(v_max - v_min) - 1 with the role's range; flags stay 0/1. (x_O, y_O) is
 the centre of the zone whose rim is nearest; with no zones it is (0, 0) and of = 0. Values
@@ -29,10 +35,12 @@ OBS_DIM = 10
 PLUS_DIM = 16
 OBS_BOUND = 1.5
 REL_SCALE = 2000.0  # m: relative vectors of the "plus" observation are divided by this
+GOAL_SCALE = 5000.0  # m: the "relative" observation's goal offset is divided by this
 LEADER_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "of", "win")
 WINGMAN_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "leader_x", "leader_y")
 LEADER_PLUS = ("zero_10", "zero_11", "zero_12", "zero_13", "zero_14", "zero_15")
 WINGMAN_PLUS = ("slot_dx", "slot_dy", "nearest_dx", "nearest_dy", "leader_speed", "leader_heading")
+RELATIVE = ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")  # replace columns 4-7
 
 
 def obs_dim(observation: str) -> int:
@@ -44,6 +52,8 @@ def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(leader fields, wingman fields) of an observation layout, in column order."""
     if observation == "plus":
         return LEADER_FIELDS + LEADER_PLUS, WINGMAN_FIELDS + WINGMAN_PLUS
+    if observation == "relative":
+        return LEADER_FIELDS[:4] + RELATIVE + LEADER_FIELDS[8:], WINGMAN_FIELDS[:4] + RELATIVE + WINGMAN_FIELDS[8:]
     return LEADER_FIELDS, WINGMAN_FIELDS
 
 
@@ -95,8 +105,18 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out[:, 1:, 9] = out[:, :1, 1]
     if cfg.observation == "plus":
         _observe_plus(env, rows, out)
+    elif cfg.observation == "relative":
+        heading = env.heading[rows]
+        out[..., 4:6] = body_frame(goal[:, None, :] - pos, heading) / GOAL_SCALE
+        out[..., 6:8] = body_frame(near - pos, heading) / REL_SCALE if obst_pos.shape[1] else 0.0
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
+
+
+def body_frame(vec: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Plane vectors (..., 2) in m as (forward, left) components for headings (...) in rad."""
+    c, s = np.cos(heading), np.sin(heading)
+    return np.stack([vec[..., 0] * c + vec[..., 1] * s, vec[..., 1] * c - vec[..., 0] * s], axis=-1)
 
 
 def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray) -> None:
