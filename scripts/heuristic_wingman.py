@@ -33,7 +33,7 @@ from swarmctl.config import TERMS
 from swarmctl.env import OUTCOMES
 from swarmctl.env.core import SwarmEnv
 from swarmctl.env.geometry import wrap_angle
-from swarmctl.env.observations import GOAL_SCALE, REL_SCALE
+from swarmctl.env.observations import GOAL_SCALE, REL_SCALE, body_frame
 from swarmctl.evaluation import evaluate
 from swarmctl.policy import load_policy
 from swarmctl.training import torch_threads
@@ -55,12 +55,9 @@ def heuristic_wingmen(obs: np.ndarray, slot: np.ndarray, cfg, dt: float, switch:
     x, y = (obs[..., 0] + 1) * w / 2, (obs[..., 1] + 1) * h / 2
     psi = obs[..., 2] * np.pi
     v = wm.speed_min + (obs[..., 3] + 1) * (wm.speed_max - wm.speed_min) / 2
-    if cfg.observation == "relative":
-        c, s = np.cos(psi), np.sin(psi)
-        f, left = obs[..., 4] * GOAL_SCALE, obs[..., 5] * GOAL_SCALE
-        gx, gy = x + f * c - left * s, y + f * s + left * c
-        f, left = obs[..., 6] * REL_SCALE, obs[..., 7] * REL_SCALE
-        ox, oy = x + f * c - left * s, y + f * s + left * c
+    if cfg.observation == "relative":  # (forward, left) back to the plane: the inverse rotation
+        gx, gy = np.moveaxis(body_frame(obs[..., 4:6] * GOAL_SCALE, -psi), -1, 0) + np.stack([x, y])
+        ox, oy = np.moveaxis(body_frame(obs[..., 6:8] * REL_SCALE, -psi), -1, 0) + np.stack([x, y])
     else:
         gx, gy = (obs[..., 4] + 1) * w / 2, (obs[..., 5] + 1) * h / 2
         ox, oy = (obs[..., 6] + 1) * w / 2, (obs[..., 7] + 1) * h / 2

@@ -85,16 +85,24 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out = np.empty((k, n_uavs, obs_dim(cfg.observation)), dtype=np.float32)
     out[..., 0] = pos[..., 0] * sx - 1.0
     out[..., 1] = pos[..., 1] * sy - 1.0
-    out[..., 2] = env.heading[rows] / np.pi
+    heading = env.heading[rows]
+    out[..., 2] = heading / np.pi
     span = np.maximum(env.speed_max - env.speed_min, 1e-9)
     out[..., 3] = 2.0 * (env.speed[rows] - env.speed_min) / span - 1.0
-    out[..., 4] = goal[:, None, 0] * sx - 1.0
-    out[..., 5] = goal[:, None, 1] * sy - 1.0
+    relative = cfg.observation == "relative"  # columns 4-7 in the body frame instead of the plane
+    if relative:
+        out[..., 4:6] = body_frame(goal[:, None, :] - pos, heading) / GOAL_SCALE
+    else:
+        out[..., 4] = goal[:, None, 0] * sx - 1.0
+        out[..., 5] = goal[:, None, 1] * sy - 1.0
     idx, dist = nearest_obstacle(obst_dist, radius)
     if obst_pos.shape[1]:
         near = np.take_along_axis(obst_pos, idx[..., None], axis=1) if obst_pos.shape[1] > 1 else obst_pos[:, :1].repeat(n_uavs, 1)
-        out[..., 6] = near[..., 0] * sx - 1.0
-        out[..., 7] = near[..., 1] * sy - 1.0
+        if relative:
+            out[..., 6:8] = body_frame(near - pos, heading) / REL_SCALE
+        else:
+            out[..., 6] = near[..., 0] * sx - 1.0
+            out[..., 7] = near[..., 1] * sy - 1.0
         near_r = np.take_along_axis(radius, idx[:, :1], axis=1)[:, 0]
         out[:, 0, 8] = dist[:, 0] < 2.0 * near_r
     else:
@@ -105,10 +113,6 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out[:, 1:, 9] = out[:, :1, 1]
     if cfg.observation == "plus":
         _observe_plus(env, rows, out)
-    elif cfg.observation == "relative":
-        heading = env.heading[rows]
-        out[..., 4:6] = body_frame(goal[:, None, :] - pos, heading) / GOAL_SCALE
-        out[..., 6:8] = body_frame(near - pos, heading) / REL_SCALE if obst_pos.shape[1] else 0.0
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
 
