@@ -1,6 +1,6 @@
 """Deterministic Monte Carlo evaluation of a run's checkpoint (interim, until `swarmctl eval`).
 
-    python scripts/evaluate_checkpoint.py RUN_DIR [--dt 0.1] [--episodes 100] [--seed 12345] [--which latest|best]
+    python scripts/evaluate_checkpoint.py RUN_DIR [--dt 0.1] [--episodes 100] [--seed 12345] [--which latest|best] [--live]
 
 Builds the run's env at the given dt, steps `episodes` fresh episodes of its scenario in one
 batch with the deterministic policy (tanh of the actor's mean) and prints MSR, the outcome
@@ -28,6 +28,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=12345)
     ap.add_argument("--which", default="latest", choices=("latest", "best"))
+    ap.add_argument("--live", action="store_true", help="fly the live actor, not the averaged one (sac.policy_avg_tau > 0)")
     args = ap.parse_args()
     torch_threads()
     ck = load_checkpoint(args.run / "checkpoints" / f"{args.which}.pt")
@@ -35,6 +36,8 @@ def main() -> None:
     learner = make_learner(cfg, cfg.env.wingmen + 1)
     if learner is not None:
         learner.load_state_dict(ck["learner"])
+        if not args.live and hasattr(learner, "use_averaged_actor"):
+            learner.use_averaged_actor()
     env = SwarmEnv(replace(cfg.env, dt=args.dt), cfg.reward, n_envs=args.episodes, seed=args.seed, auto_reset=False)
     obs, records = env.reset(), []
     rng = np.random.default_rng(args.seed)
@@ -46,7 +49,7 @@ def main() -> None:
             records.append(res.episodes)
     rec = EpisodeRecords.concat(records)
     out = {
-        "run": str(args.run), "checkpoint": args.which, "episodes_trained": int(ck["counters"]["episodes"]),
+        "run": str(args.run), "checkpoint": args.which, "live": args.live, "episodes_trained": int(ck["counters"]["episodes"]),
         "dt": args.dt, "episodes": len(rec), "seed": args.seed, "msr": float(rec.success.mean()),
         "outcomes": dict(zip(OUTCOMES, np.bincount(rec.outcome, minlength=len(OUTCOMES)).tolist())),
         "fkr": float(rec.fkr.mean()), "fkr_leader_distance": float(rec.fkr_leader_distance.mean()),

@@ -12,22 +12,26 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/repro}
 SEEDS=${SEEDS:-"0 1 2 3 4"}
 EVAL_SEED=${EVAL_SEED:-2026}
-# Session 5 made 3-step targets the default (`sac.n_step = 3`, docs/learning.md). MASAC-CA is
-# trained with the defaults (masac-ca-s*) and, like for like with the baselines, with one-step
-# targets (masac-ca-1step-s*, Eq. (17) as written); the baselines and masac-ca+ were not
-# retrained since and keep one-step targets. BASELINE_SET="" trains them with the defaults.
-# Session 6 ablations of MASAC-CA: masac-ca-rel-s* sees the goal and zone in its body frame
-# (`env.observation = "relative"`), masac-ca-mixed-s* trains on 1..5 zones per episode
-# (configs/mixed-density.toml).
-BASELINE_SET=${BASELINE_SET-"--set sac.n_step=1"}
+# The defaults: 3-step targets (`sac.n_step = 3`, session 5), the goal and nearest zone in
+# the body frame (`env.observation = "relative"`) and an averaged evaluation actor
+# (`sac.policy_avg_tau = 0.001`), both session 7; docs/model.md deviations 31-33.
+# MASAC-CA is trained with the defaults (masac-ca-s*) and three ablations: the paper's
+# observation and the live actor, session 5-6's defaults (masac-ca-paperobs-s*), the paper
+# as written, that and one-step targets (masac-ca-1step-s*), and 1..5 zones per training
+# episode (masac-ca-mixed-s*, configs/mixed-density.toml). The shipped baselines and
+# masac-ca+ were trained before sessions 5-7 and keep one-step targets, the paper's
+# observation (masac-ca+ its own "plus" one) and the live actor; BASELINE_SET="" trains
+# them with the defaults, like for like.
+PAPER="--set env.observation=paper --set sac.policy_avg_tau=0"
+BASELINE_SET=${BASELINE_SET-"--set sac.n_step=1 $PAPER"}
 mkdir -p "$OUT" docs/figures
 
 # 1. Train MASAC-CA, MASAC (baseline reward) and MADDPG, 800 episodes, 1 leader + 1 wingman.
 #    A job is "name algo seed extra-options"; masac-ca+ (not in the paper) trains with 2 wingmen.
 jobs=()
 for seed in $SEEDS; do
-  jobs+=("masac-ca masac-ca $seed" "masac-ca-1step masac-ca $seed $BASELINE_SET"
-         "masac-ca-rel masac-ca $seed --set env.observation=relative"
+  jobs+=("masac-ca masac-ca $seed" "masac-ca-paperobs masac-ca $seed $PAPER"
+         "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER"
          "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml"
          "masac masac $seed $BASELINE_SET" "maddpg maddpg $seed $BASELINE_SET"
          "masac-ca+ masac-ca+ $seed --wingmen 2 $BASELINE_SET")

@@ -93,7 +93,7 @@ class EnvConfig:
     arrival_window: float = 10.0  # T_max (s): wingmen must arrive within this time of the leader
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
-    observation: str = "paper"  # "paper" (Section 3.3 (1)) | "plus" (16: masac-ca+) | "relative" (10, goal and zone in the body frame); not in the paper
+    observation: str = "relative"  # "relative" (10, goal and zone in the body frame; deviation 32) | "paper" (Section 3.3 (1)) | "plus" (16: masac-ca+)
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)
@@ -277,6 +277,7 @@ class SacConfig:
     ou_dt: float = 0.01
     ou_episodes: int = 20  # OU noise only in the first episodes
     n_step: int = 3  # n-step targets; 1 is Eq. (17) as written (not in the paper; docs/learning.md)
+    policy_avg_tau: float = 0.001  # > 0: a Polyak-averaged actor, updated at this rate, is the evaluated policy (not in the paper)
     bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): ~3x faster matmuls on AMX CPUs
 
     def __post_init__(self) -> None:
@@ -288,6 +289,7 @@ class SacConfig:
         _check(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "hidden", "must be positive sizes")
         _check(self.ou_episodes >= 0, "ou_episodes", f"must be >= 0, got {self.ou_episodes}")
         _check(self.n_step >= 1, "n_step", f"must be >= 1, got {self.n_step}")
+        _check(0 <= self.policy_avg_tau <= 1, "policy_avg_tau", f"must be in [0, 1], got {self.policy_avg_tau}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -99,7 +99,11 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -
 
 
 # Keys added after runs were first saved, with the value that every run saved without them used.
-LEGACY_DEFAULTS = {("sac", "n_step"): 1}  # 3-step targets became the default in session 5
+LEGACY_DEFAULTS = {
+    ("sac", "n_step"): 1,  # 3-step targets became the default in session 5
+    ("env", "observation"): "paper",  # the relative observation became the default in session 7
+    ("sac", "policy_avg_tau"): 0.0,  # the averaged evaluation actor became the default in session 7
+}
 
 
 def config_from_dict(data: dict[str, Any]) -> Config:

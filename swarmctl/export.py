@@ -22,7 +22,7 @@ from torch import nn
 
 from swarmctl import __version__
 from swarmctl.config import to_toml
-from swarmctl.env.observations import OBS_BOUND, REL_SCALE, obs_fields
+from swarmctl.env.observations import GOAL_SCALE, OBS_BOUND, REL_SCALE, obs_fields
 from swarmctl.errors import SwarmctlError
 
 FORMATS = ("onnx", "torchscript", "safetensors")
@@ -114,6 +114,7 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     cfg = policy.cfg
     env = cfg.env
     text = to_toml(cfg)
+    averaged = getattr(policy.learner, "actor_avg", None) is not None  # sac.policy_avg_tau > 0 (SAC variants)
     leader_fields, wingman_fields = obs_fields(env.observation)
     plus = {"plus fields": f"relative vectors / {REL_SCALE:g} m (see swarmctl.env.observations); leader_speed, "
             "leader_heading as speed, heading"} if env.observation == "plus" else {}
@@ -127,13 +128,17 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
         "config_sha256": hashlib.sha256(text.encode()).hexdigest(), "model_format": fmt, "files": files,
         "input": {"name": "obs", "shape": ["batch", len(leader_fields)], "dtype": "float32"},
         "output": {"name": "action", "shape": ["batch", 2], "dtype": "float32", "range": [-1.0, 1.0],
-                   "deterministic": "tanh of the actor's mean"},
+                   "deterministic": "tanh of the actor's mean",
+                   "actor": f"Polyak average, tau {cfg.sac.policy_avg_tau:g}" if averaged else "live"},
         "observation": {
             "layout": env.observation, "leader": list(leader_fields), "wingman": list(wingman_fields),
             "normalisation": {
                 "x": f"2 x / {env.width} - 1 (m)", "y": f"2 y / {env.height} - 1 (m)",
                 "heading": "psi / pi (psi in (-pi, pi], rad)", "speed": "2 (v - v_min) / (v_max - v_min) - 1 (the role's range)",
-                "goal_x, goal_y, obstacle_x, obstacle_y, leader_x, leader_y": "as x, y",
+                **({"goal_forward, goal_left": f"goal offset in the UAV's body frame (forward, left) / {GOAL_SCALE:g} m",
+                    "obstacle_forward, obstacle_left": f"nearest zone centre, same frame / {REL_SCALE:g} m",
+                    "leader_x, leader_y": "as x, y"} if env.observation == "relative"
+                   else {"goal_x, goal_y, obstacle_x, obstacle_y, leader_x, leader_y": "as x, y"}),
                 "of, win": "0 or 1 (leader only: inside 2 R_O of the nearest zone; arrived)",
                 "clip": [-OBS_BOUND, OBS_BOUND],
                 **plus,

@@ -167,11 +167,12 @@ def sweep_data(path: Path, *, label: str | None = None) -> dict:
 def plot_sweep(paths: list[Path], *, label: str | None = None):
     """Collisions and abruptness against the obstacle count, one line per run."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for p in paths:
+    colors = plt.cm.tab20(np.arange(len(paths)) % 20) if len(paths) > 10 else [None] * len(paths)  # no repeats up to 20
+    for p, color in zip(paths, colors):
         d = sweep_data(p, label=label)
         name = f"{Path(p).name or p} ({d['wingmen']} wingmen)"
-        axes[0].plot(d["obstacles"], d["collisions"], marker="o", label=name)
-        axes[1].plot(d["obstacles"], d["abruptness"], marker="o", label=name)
+        axes[0].plot(d["obstacles"], d["collisions"], marker="o", label=name, color=color)
+        axes[1].plot(d["obstacles"], d["abruptness"], marker="o", label=name, color=color)
     axes[0].set(xlabel="obstacles", ylabel="collisions J_CN (sum over episodes)", title="collisions")
     axes[1].set(xlabel="obstacles", ylabel="abruptness J_A (steps)", title="abruptness")
     for ax in axes:

@@ -70,6 +70,8 @@ def load_policy(run_dir: Path, which: str = "latest") -> LoadedPolicy:
             learner.load_policy_state({k: v.numpy() for k, v in ck["policy"].items()})
         elif learner is not None:
             learner.load_state_dict(ck["learner"])
+            if hasattr(learner, "use_averaged_actor"):
+                learner.use_averaged_actor()  # the evaluated policy (sac.policy_avg_tau > 0)
     except (KeyError, RuntimeError, tomllib.TOMLDecodeError, ValueError) as err:
         raise SwarmctlError(f"checkpoint {path} does not match its config ({type(err).__name__})") from None
     return LoadedPolicy(cfg, learner, str(path), int(ck["counters"]["episodes"]))

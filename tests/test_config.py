@@ -139,3 +139,12 @@ def test_a_run_saved_before_n_step_existed_keeps_its_one_step_targets():
     del data["sac"]["n_step"]  # as every run saved before session 5
     assert config_from_dict(data).sac.n_step == 1
     assert Config().sac.n_step == 3  # the default itself is untouched
+
+
+def test_a_run_saved_before_the_relative_observation_keeps_the_papers():
+    data = tomllib.loads(to_toml(Config()))
+    assert config_from_dict(data).env.observation == Config().env.observation == "relative"
+    del data["env"]["observation"]  # as every run saved before session 6 (runs/reference/maddpg)
+    assert config_from_dict(data).env.observation == "paper"
+    data["env"]["observation"] = "relative"
+    assert config_from_dict(data).env.observation == "relative"

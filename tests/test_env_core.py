@@ -49,7 +49,7 @@ def test_observations_normalised_and_finite():
 
 def test_relative_observation_puts_goal_and_zone_in_the_body_frame():
     # leader at (5000, 4000) heading east, wingman 300 m behind it; goal 3 km east; zone 1.5 km east
-    paper, rel = make_env(), make_env(observation="relative")
+    paper, rel = make_env(observation="paper"), make_env()  # relative: the default since session 7
     a, b = paper.reset(scenario=scenario()), rel.reset(scenario=scenario())
     np.testing.assert_array_equal(np.delete(a, [4, 5, 6, 7], axis=-1), np.delete(b, [4, 5, 6, 7], axis=-1))
     np.testing.assert_allclose(b[0, 0, 4:8], [3000 / 5000, 0.0, 1500 / 2000, 0.0], atol=1e-6)  # ahead, on the axis

@@ -137,6 +137,8 @@ def test_export_onnx_runs_in_onnxruntime(run_dir, tmp_path):
     manifest = json.loads((tmp_path / "onnx" / "policy.json").read_text())
     assert manifest["files"] == {"leader": "leader.onnx", "wingman": "wingman.onnx"}
     assert manifest["observation"]["leader"][-2:] == ["of", "win"]
+    assert manifest["observation"]["layout"] == "relative" and "goal_forward, goal_left" in manifest["observation"]["normalisation"]
+    assert manifest["output"]["actor"] == "Polyak average, tau 0.001"
     assert manifest["action"]["scaling"]["wingman"]["acceleration_m_s2"] == 8.0
     assert len(manifest["config_sha256"]) == 64
 

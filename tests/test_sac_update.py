@@ -117,6 +117,28 @@ def test_soft_target_update():
         torch.testing.assert_close(t1, 0.75 * t0 + 0.25 * v1)
 
 
+def test_averaged_actor_is_a_polyak_average_and_leaves_training_alone():
+    plain, avg = tiny_learner(policy_avg_tau=0.0), tiny_learner(policy_avg_tau=0.25)
+    actor0 = params_of(avg.actor)
+    for learner in (plain, avg):
+        learner.update(tiny_batch(2))
+    actor1 = params_of(avg.actor)
+    for a0, a1, m in zip(actor0, actor1, params_of(avg.actor_avg)):
+        torch.testing.assert_close(m, 0.75 * a0 + 0.25 * a1)  # theta_bar <- 0.75 theta_bar + 0.25 theta
+    for p, q in zip(params_of(plain.actor), actor1):  # the live actor trains exactly as without it
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    obs = np.random.default_rng(0).normal(size=(4, N_UAVS, 10)).astype(np.float32)
+    live = avg.act(obs, deterministic=True)
+    restored = tiny_learner(policy_avg_tau=0.25)
+    restored.load_state_dict(avg.state_dict())  # the checkpoint carries the average
+    restored.use_averaged_actor()
+    flown = restored.act(obs, deterministic=True)
+    assert not np.allclose(flown, live)
+    avg.actor.load_state_dict(avg.actor_avg.state_dict())
+    np.testing.assert_array_equal(flown, avg.act(obs, deterministic=True))
+    assert plain.actor_avg is None and "actor_avg" not in plain.state_dict()
+
+
 def test_alpha_moves_toward_the_target_entropy():
     # a target far above the policy's entropy raises alpha; far below lowers it
     up, down = tiny_learner(target_entropy=50.0), tiny_learner(target_entropy=-50.0)

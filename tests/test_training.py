@@ -75,6 +75,23 @@ def test_checkpoint_restores_identical_actions(tmp_path):
     again.file.close()
 
 
+def test_evaluation_flies_the_averaged_actor_and_resume_keeps_it(tmp_path):
+    from swarmctl.policy import load_policy
+
+    Trainer.create(small_cfg("masac-ca", 6, "sac.policy_avg_tau=0.05"), tmp_path / "straight").run()
+    Trainer.create(small_cfg("masac-ca", 3, "sac.policy_avg_tau=0.05"), tmp_path / "split").run()
+    Trainer.resume(tmp_path / "split", episodes=6).run()
+    obs = np.random.default_rng(0).standard_normal((5, 2, 10)).astype(np.float32)
+    straight, split = load_policy(tmp_path / "straight"), load_policy(tmp_path / "split")
+    np.testing.assert_array_equal(split.act(obs), straight.act(obs))  # the average survives a resume
+    trainer = Trainer.resume(tmp_path / "straight")
+    avg = trainer.learner.actor_avg
+    assert not np.array_equal(trainer.learner.act(obs, deterministic=True), straight.act(obs))
+    trainer.learner.actor.load_state_dict(avg.state_dict())
+    np.testing.assert_array_equal(trainer.learner.act(obs, deterministic=True), straight.act(obs))
+    trainer.file.close()
+
+
 def test_random_policy_run_records_episodes(tmp_path):
     summary = Trainer.create(small_cfg("random", 5), tmp_path / "r").run()
     eps = episodes_of(tmp_path / "r")

@@ -8,6 +8,7 @@ Every role's networks live in one `StackedMLP`, so an update has no loop over ag
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -66,6 +67,9 @@ class SacLearner:
         self.qf_opt = torch.optim.Adam(self.qf.parameters(), lr=cfg.critic_lr, fused=True)
         self.vf_opt = torch.optim.Adam(self.vf.parameters(), lr=cfg.critic_lr, fused=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, fused=True)
+        # Polyak average of the actor (cfg.policy_avg_tau > 0; not in the paper): the policy that
+        # evaluation and export fly (`use_averaged_actor`); rollouts keep the live actor
+        self.actor_avg = copy.deepcopy(self.actor).requires_grad_(False) if cfg.policy_avg_tau > 0 else None
         self.updates = 0
         self.stats_type = SacStats  # what `update` returns
 
@@ -141,6 +145,10 @@ class SacLearner:
         with torch.no_grad():
             for target, source in zip(self.vf_target.parameters(), self.vf.parameters()):
                 target.lerp_(source, cfg.tau)
+            # averaged actor (not in the paper): theta_bar <- (1 - tau_pi) theta_bar + tau_pi theta
+            if self.actor_avg is not None:
+                for avg, source in zip(self.actor_avg.parameters(), self.actor.parameters()):
+                    avg.lerp_(source, cfg.policy_avg_tau)
 
         self.updates += 1
         with torch.no_grad():
@@ -165,11 +173,17 @@ class SacLearner:
             "alpha_opt": self.alpha_opt.state_dict(),
             "gen": self.gen.get_state(),
             "updates": torch.tensor(self.updates),
-        }
+        } | ({"actor_avg": self.actor_avg.state_dict()} if self.actor_avg is not None else {})
 
     def policy_state(self) -> dict[str, np.ndarray]:
         """The actors' weights as numpy arrays: what rollout workers need to act (a broadcast)."""
         return export_weights(self.actor)
+
+    def use_averaged_actor(self) -> None:
+        """For evaluation and export: the actor becomes the Polyak-averaged one (a no-op when
+        `policy_avg_tau` is 0). Training must not continue from this learner."""
+        if self.actor_avg is not None:
+            self.actor.load_state_dict(self.actor_avg.state_dict())
 
     def load_policy_state(self, state: dict[str, np.ndarray]) -> None:
         """Load `policy_state()` output into the actors (critics and optimisers untouched)."""
@@ -178,6 +192,8 @@ class SacLearner:
     def load_state_dict(self, state: dict) -> None:
         """Restore `state_dict()` output (strict: shapes must match)."""
         self.actor.load_state_dict(state["actor"])
+        if self.actor_avg is not None:
+            self.actor_avg.load_state_dict(state["actor_avg"])
         self.qf.load_state_dict(state["qf"])
         self.vf.load_state_dict(state["vf"])
         self.vf_target.load_state_dict(state["vf_target"])
