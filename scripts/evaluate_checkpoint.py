@@ -9,16 +9,14 @@ mix and the Table 3 means as one JSON line.
 
 import argparse
 import json
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from swarmctl.config import config_from_dict
 from swarmctl.env import OUTCOMES, EpisodeRecords, SwarmEnv
-from swarmctl.store.checkpoints import load_checkpoint
-from swarmctl.training import make_learner, torch_threads
+from swarmctl.policy import load_policy
+from swarmctl.training import torch_threads
 
 
 def main() -> None:
@@ -31,13 +29,8 @@ def main() -> None:
     ap.add_argument("--live", action="store_true", help="fly the live actor, not the averaged one (sac.policy_avg_tau > 0)")
     args = ap.parse_args()
     torch_threads()
-    ck = load_checkpoint(args.run / "checkpoints" / f"{args.which}.pt")
-    cfg = config_from_dict(tomllib.loads(ck["meta"]["config_toml"]))
-    learner = make_learner(cfg, cfg.env.wingmen + 1)
-    if learner is not None:
-        learner.load_state_dict(ck["learner"])
-        if not args.live and hasattr(learner, "use_averaged_actor"):
-            learner.use_averaged_actor()
+    policy = load_policy(args.run, args.which, averaged=not args.live)
+    cfg, learner = policy.cfg, policy.learner
     env = SwarmEnv(replace(cfg.env, dt=args.dt), cfg.reward, n_envs=args.episodes, seed=args.seed, auto_reset=False)
     obs, records = env.reset(), []
     rng = np.random.default_rng(args.seed)
@@ -49,7 +42,7 @@ def main() -> None:
             records.append(res.episodes)
     rec = EpisodeRecords.concat(records)
     out = {
-        "run": str(args.run), "checkpoint": args.which, "live": args.live, "episodes_trained": int(ck["counters"]["episodes"]),
+        "run": str(args.run), "checkpoint": args.which, "live": args.live, "episodes_trained": policy.episodes_trained,
         "dt": args.dt, "episodes": len(rec), "seed": args.seed, "msr": float(rec.success.mean()),
         "outcomes": dict(zip(OUTCOMES, np.bincount(rec.outcome, minlength=len(OUTCOMES)).tolist())),
         "fkr": float(rec.fkr.mean()), "fkr_leader_distance": float(rec.fkr_leader_distance.mean()),

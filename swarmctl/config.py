@@ -34,6 +34,7 @@ TERMS = (
 
 SCENARIOS = ("paper", "random")
 ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
+SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
 OBSERVATIONS = ("paper", "plus", "relative")  # the paper's 10 values | masac-ca+'s 16 | 10 with goal and zone in the body frame
 

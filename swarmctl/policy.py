@@ -48,8 +48,10 @@ class LoadedPolicy:
         return None if self.learner is None else self.learner.policy_state()
 
 
-def load_policy(run_dir: Path, which: str = "latest") -> LoadedPolicy:
-    """The policy of run `run_dir` from checkpoint `which` (`latest` or `best`).
+def load_policy(run_dir: Path, which: str = "latest", *, averaged: bool = True) -> LoadedPolicy:
+    """The policy of run `run_dir` from checkpoint `which` (`latest` or `best`); averaged:
+    fly the Polyak-averaged actor where the run kept one (`sac.policy_avg_tau` > 0), else the
+    live actor (a policy-only reference copy holds one actor either way).
 
     SwarmctlError (one line) if the folder, run or checkpoint is missing or damaged."""
     from swarmctl.store.checkpoints import load_checkpoint
@@ -70,8 +72,8 @@ def load_policy(run_dir: Path, which: str = "latest") -> LoadedPolicy:
             learner.load_policy_state({k: v.numpy() for k, v in ck["policy"].items()})
         elif learner is not None:
             learner.load_state_dict(ck["learner"])
-            if hasattr(learner, "use_averaged_actor"):
-                learner.use_averaged_actor()  # the evaluated policy (sac.policy_avg_tau > 0)
+            if averaged:
+                learner.use_averaged_actor()  # a no-op without an average
     except (KeyError, RuntimeError, tomllib.TOMLDecodeError, ValueError) as err:
         raise SwarmctlError(f"checkpoint {path} does not match its config ({type(err).__name__})") from None
     return LoadedPolicy(cfg, learner, str(path), int(ck["counters"]["episodes"]))

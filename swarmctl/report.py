@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmctl.config import config_from_dict
+from swarmctl.config import SAC_ALGOS, config_from_dict
 from swarmctl.errors import SwarmctlError
 from swarmctl.store.evalstore import load_evals
 from swarmctl.store.runfile import RunFile, read_run
@@ -86,7 +86,7 @@ def _gather(run: RunFile, h5: Path, bins: int) -> dict:
         "config": {"wingmen": cfg.env.wingmen, "obstacles": cfg.env.obstacles, "obstacles_max": cfg.env.obstacles_max, "dt": cfg.env.dt, "scenario": cfg.env.scenario,
                    "reward": cfg.env.reward, "episodes_target": cfg.train.episodes, "seed": cfg.train.seed,
                    "updates_per_step": cfg.train.updates_per_step, "batch_size": cfg.sac.batch_size, "gamma": cfg.sac.gamma,
-                   "n_step": cfg.sac.n_step, "observation": cfg.env.observation, "policy_avg_tau": cfg.sac.policy_avg_tau},
+                   "n_step": cfg.sac.n_step, "observation": cfg.env.observation, "policy_avg_tau": cfg.sac.policy_avg_tau if run.algo in SAC_ALGOS else 0.0},
         "progress": {"episodes": n, "success_last_100": float(eps["success"][-100:].mean()) if n else None,
                      "env_steps": int(eps["env_steps"][-1]) if n else 0, "updates": int(eps["updates"][-1]) if n else 0,
                      "wall_time_s": float(eps["wall_time"][-1]) if n else 0.0, "bins": _binned(eps, learner, n, bins) if n else []},

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from swarmctl.actors.rollout import RandomPolicy, Rollout
-from swarmctl.config import Config, config_from_dict, to_toml
+from swarmctl.config import SAC_ALGOS, Config, config_from_dict, to_toml
 from swarmctl.env import SwarmEnv
 from swarmctl.env.observations import obs_dim
 from swarmctl.errors import SwarmctlError
@@ -52,7 +52,7 @@ def make_learner(cfg: Config, n_uavs: int) -> SacLearner | MaddpgLearner | None:
     """The learner of `cfg.train.algo` for an N-UAV swarm (None for the random policy)."""
     algo, seed = cfg.train.algo, cfg.train.seed + 1
     dim = obs_dim(cfg.env.observation)
-    if algo in ("masac-ca", "masac-ca+", "masac"):
+    if algo in SAC_ALGOS:
         return SacLearner(n_uavs=n_uavs, cfg=cfg.sac, seed=seed, obs_dim=dim)
     if algo == "maddpg":
         return MaddpgLearner(n_uavs=n_uavs, cfg=cfg.sac, noise=cfg.train.maddpg_noise, seed=seed, obs_dim=dim)

@@ -122,6 +122,9 @@ class MaddpgLearner:
         """The actors' weights as numpy arrays: what rollout workers need to act (a broadcast)."""
         return export_weights(self.actor)
 
+    def use_averaged_actor(self) -> None:
+        """A no-op: MADDPG keeps no averaged actor (`sac.policy_avg_tau` is for the SAC variants)."""
+
     def load_policy_state(self, state: dict[str, np.ndarray]) -> None:
         """Load `policy_state()` output into the actors (critics, targets, optimisers untouched)."""
         import_weights(self.actor, state)
