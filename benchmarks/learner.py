@@ -33,6 +33,9 @@ paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op
 * joint_updates_per_s = SacLearner updates (sampling + role_batch included) / s at 1+1;
 * naive_updates_per_s = naive joint updates (sampling included) / s at 1+1;
 * speedup_vs_naive = joint_updates_per_s / naive_updates_per_s; `_4_wingmen` keys: 1+4;
+* joint_updates_per_s_plain_critics, speedup_vs_naive_plain_critics: the real learner with
+  `sac.critic_norm = false` (the paper's critics, like the naive loop's; the default
+  layer-normalises them, session 8), at 1+1;
 * update_only_per_s, naive_update_only_per_s: the same without sampling; per swarm size the
   results also give sampling_ms_per_update (the n-step sample + role_batch timed alone).
 
@@ -133,8 +136,9 @@ def n_params(modules) -> int:
 class Joint:
     """The real learner; `full` samples + builds the role batch + updates, `update_only` updates."""
 
-    def __init__(self, n_uavs: int, seed: int, bf16: bool = False):
-        self.learner = SacLearner(n_uavs=n_uavs, cfg=dataclasses.replace(SacConfig(), bf16=bf16), seed=seed)
+    def __init__(self, n_uavs: int, seed: int, bf16: bool = False, critic_norm: bool = SacConfig().critic_norm):
+        cfg = dataclasses.replace(SacConfig(), bf16=bf16, critic_norm=critic_norm)
+        self.learner = SacLearner(n_uavs=n_uavs, cfg=cfg, seed=seed)
         self.replay = fill_replay(n_uavs, np.random.default_rng(seed + 1))
         self.rng = np.random.default_rng(seed + 2)
         self.ring = [self._batch() for _ in range(PREBUILT_BATCHES)]
@@ -322,9 +326,11 @@ class Naive:
 def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int) -> dict[str, Any]:
     n_uavs = wingmen + 1
     joint, naive, joint_bf16 = Joint(n_uavs, seed), Naive(n_uavs, seed), Joint(n_uavs, seed, bf16=True)
+    joint_plain = Joint(n_uavs, seed, critic_norm=False)
     variants = {
         "joint": joint.full,
         "joint_bf16": joint_bf16.full,  # sac.bf16 = true: bfloat16 matmuls
+        "joint_plain_critics": joint_plain.full,  # sac.critic_norm = false: the paper's critics, as the naive loop
         "joint_update_only": joint.update_only,
         "naive": naive.full,
         "naive_update_only": naive.update_only,
@@ -450,6 +456,8 @@ def main(argv: list[str] | None = None) -> int:
         "naive_update_only_per_s": r1["naive_update_only"]["updates_per_s"],
         "speedup_vs_naive": r1["speedup_vs_naive"],
         "joint_updates_per_s_bf16": r1["joint_bf16"]["updates_per_s"],
+        "joint_updates_per_s_plain_critics": r1["joint_plain_critics"]["updates_per_s"],
+        "speedup_vs_naive_plain_critics": r1["joint_plain_critics"]["updates_per_s"] / r1["naive"]["updates_per_s"],
         "joint_updates_per_s_4_wingmen": r4["joint"]["updates_per_s"],
         "update_only_per_s_4_wingmen": r4["joint_update_only"]["updates_per_s"],
         "naive_updates_per_s_4_wingmen": r4["naive"]["updates_per_s"],

@@ -14,15 +14,18 @@ SEEDS=${SEEDS:-"0 1 2 3 4"}
 EVAL_SEED=${EVAL_SEED:-2026}
 # The defaults: 3-step targets (`sac.n_step = 3`, session 5), the goal and nearest zone in
 # the body frame (`env.observation = "relative"`) and an averaged evaluation actor
-# (`sac.policy_avg_tau = 0.001`), both session 7; docs/model.md deviations 31-33.
-# MASAC-CA is trained with the defaults (masac-ca-s*) and three ablations: the paper's
-# observation and the live actor, session 5-6's defaults (masac-ca-paperobs-s*), the paper
-# as written, that and one-step targets (masac-ca-1step-s*), and 1..5 zones per training
-# episode (masac-ca-mixed-s*, configs/mixed-density.toml). The shipped baselines and
-# masac-ca+ were trained before sessions 5-7 and keep one-step targets, the paper's
-# observation (masac-ca+ its own "plus" one) and the live actor; BASELINE_SET="" trains
-# them with the defaults, like for like.
-PAPER="--set env.observation=paper --set sac.policy_avg_tau=0"
+# (`sac.policy_avg_tau = 0.001`), both session 7, and layer-normalised critics
+# (`sac.critic_norm = true`, session 8); docs/model.md deviations 31-34.
+# MASAC-CA is trained with the defaults (masac-ca-s*) and four ablations: session 7's
+# defaults, plain critics (masac-ca-nonorm-s*); session 5-6's, also the paper's observation
+# and the live actor (masac-ca-paperobs-s*); the paper as written, that and one-step targets
+# (masac-ca-1step-s*); and session 7's defaults on 1..5 zones per training episode
+# (masac-ca-mixed-s*, configs/mixed-density.toml). masac-ca+ is trained with the defaults
+# (its 16-value "relative-plus" observation). The shipped baselines were trained before
+# sessions 5-8 and keep one-step targets, the paper's observation, plain critics and the live
+# actor; BASELINE_SET="" trains them with the defaults, like for like.
+S7="--set sac.critic_norm=false"
+PAPER="--set env.observation=paper --set sac.policy_avg_tau=0 $S7"
 BASELINE_SET=${BASELINE_SET-"--set sac.n_step=1 $PAPER"}
 mkdir -p "$OUT" docs/figures
 
@@ -30,11 +33,11 @@ mkdir -p "$OUT" docs/figures
 #    A job is "name algo seed extra-options"; masac-ca+ (not in the paper) trains with 2 wingmen.
 jobs=()
 for seed in $SEEDS; do
-  jobs+=("masac-ca masac-ca $seed" "masac-ca-paperobs masac-ca $seed $PAPER"
+  jobs+=("masac-ca masac-ca $seed" "masac-ca-nonorm masac-ca $seed $S7" "masac-ca-paperobs masac-ca $seed $PAPER"
          "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER"
-         "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml"
+         "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7"
          "masac masac $seed $BASELINE_SET" "maddpg maddpg $seed $BASELINE_SET"
-         "masac-ca+ masac-ca+ $seed --wingmen 2 $BASELINE_SET")
+         "masac-ca+ masac-ca+ $seed --wingmen 2")
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

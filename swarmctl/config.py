@@ -36,7 +36,8 @@ SCENARIOS = ("paper", "random")
 ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
-OBSERVATIONS = ("paper", "plus", "relative")  # the paper's 10 values | masac-ca+'s 16 | 10 with goal and zone in the body frame
+OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo")
+# the paper's 10 | masac-ca+'s 16 on it | 10 with goal and zone in the body frame | 16 on that | 12: that and the leader's speed and t_go gap
 
 
 def _check(ok: bool, key: str, message: str) -> None:
@@ -94,7 +95,7 @@ class EnvConfig:
     arrival_window: float = 10.0  # T_max (s): wingmen must arrive within this time of the leader
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
-    observation: str = "relative"  # "relative" (10, goal and zone in the body frame; deviation 32) | "paper" (Section 3.3 (1)) | "plus" (16: masac-ca+)
+    observation: str = "relative"  # "relative" (10, goal and zone in the body frame; deviation 32) | "paper" (Section 3.3 (1)) | "plus", "relative-plus" (16: masac-ca+ on "paper", "relative")
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)
@@ -279,6 +280,7 @@ class SacConfig:
     ou_episodes: int = 20  # OU noise only in the first episodes
     n_step: int = 3  # n-step targets; 1 is Eq. (17) as written (not in the paper; docs/learning.md)
     policy_avg_tau: float = 0.001  # > 0: a Polyak-averaged actor, updated at this rate, is the evaluated policy (not in the paper)
+    critic_norm: bool = True  # layer normalisation in the critics' hidden layers (not in the paper; False is the paper's)
     bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): ~3x faster matmuls on AMX CPUs
 
     def __post_init__(self) -> None:

@@ -103,6 +103,7 @@ LEGACY_DEFAULTS = {
     ("sac", "n_step"): 1,  # 3-step targets became the default in session 5
     ("env", "observation"): "paper",  # the relative observation became the default in session 7
     ("sac", "policy_avg_tau"): 0.0,  # the averaged evaluation actor became the default in session 7
+    ("sac", "critic_norm"): False,  # layer-normalised critics became the default in session 8
 }
 
 

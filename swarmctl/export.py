@@ -22,7 +22,7 @@ from torch import nn
 
 from swarmctl import __version__
 from swarmctl.config import to_toml
-from swarmctl.env.observations import GOAL_SCALE, OBS_BOUND, REL_SCALE, obs_fields
+from swarmctl.env.observations import BODY_FRAME, GOAL_SCALE, OBS_BOUND, REL_SCALE, obs_fields
 from swarmctl.errors import SwarmctlError
 
 FORMATS = ("onnx", "torchscript", "safetensors")
@@ -118,6 +118,12 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     leader_fields, wingman_fields = obs_fields(env.observation)
     plus = {"plus fields": f"relative vectors / {REL_SCALE:g} m (see swarmctl.env.observations); leader_speed, "
             "leader_heading as speed, heading"} if env.observation == "plus" else {}
+    if env.observation == "relative-tgo":
+        plus = {"leader_speed, tgo_gap": "wingmen: the leader's speed as speed; (t_go,leader - t_go,self) clipped to "
+                f"+-{cfg.reward.tgo_cap:g} s, / {cfg.reward.tgo_cap:g} (Eq. 16); zeros for the leader"}
+    if env.observation == "relative-plus":
+        plus = {"plus fields": f"slot and nearest UAV in the body frame (forward, left) / {REL_SCALE:g} m; leader_speed "
+                "as speed; leader_heading_rel: leader heading minus own, wrapped, / pi"}
 
     def speed(limits) -> dict:
         return {"v_min_m_s": limits.speed_min, "v_max_m_s": limits.speed_max}
@@ -137,7 +143,7 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
                 "heading": "psi / pi (psi in (-pi, pi], rad)", "speed": "2 (v - v_min) / (v_max - v_min) - 1 (the role's range)",
                 **({"goal_forward, goal_left": f"goal offset in the UAV's body frame (forward, left) / {GOAL_SCALE:g} m",
                     "obstacle_forward, obstacle_left": f"nearest zone centre, same frame / {REL_SCALE:g} m",
-                    "leader_x, leader_y": "as x, y"} if env.observation == "relative"
+                    "leader_x, leader_y": "as x, y"} if env.observation in BODY_FRAME
                    else {"goal_x, goal_y, obstacle_x, obstacle_y, leader_x, leader_y": "as x, y"}),
                 "of, win": "0 or 1 (leader only: inside 2 R_O of the nearest zone; arrived)",
                 "clip": [-OBS_BOUND, OBS_BOUND],

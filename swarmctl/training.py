@@ -20,9 +20,9 @@ import numpy as np
 import torch
 
 from swarmctl.actors.rollout import RandomPolicy, Rollout
-from swarmctl.config import SAC_ALGOS, Config, config_from_dict, to_toml
+from swarmctl.config import REWARDS, SAC_ALGOS, Config, config_from_dict, to_toml
 from swarmctl.env import SwarmEnv
-from swarmctl.env.observations import obs_dim
+from swarmctl.env.observations import obs_dim, plus_layout
 from swarmctl.errors import SwarmctlError
 from swarmctl.learner.batch import N_ROLES, sample_batch
 from swarmctl.learner.maddpg import MaddpgLearner
@@ -32,19 +32,19 @@ from swarmctl.learner.sac import SacLearner
 from swarmctl.store.checkpoints import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from swarmctl.store.runfile import RunFile
 
-ALGO_ENV = {  # the env settings that define each SAC variant; maddpg and random keep the config's
-    "masac-ca": {"reward": "masac-ca"},
-    "masac-ca+": {"reward": "masac-ca+", "observation": "plus"},
-    "masac": {"reward": "masac"},
-}
 REPLAY_CHUNK = 1024  # transitions per replay flush: a crash loses at most this many
 FRAGMENT_BATCH = 256  # /fragments rows per HDF5 append (Ray workers)
 
 
 def resolve_algo(cfg: Config, algo: str) -> Config:
-    """`cfg` with train.algo set and, for the SAC variants, the env settings that define them
-    (`ALGO_ENV`: the reward, and for masac-ca+ the "plus" observation)."""
-    env = replace(cfg.env, **ALGO_ENV.get(algo, {}))
+    """`cfg` with train.algo set and, for the SAC variants, the env settings that define them:
+    the reward of the same name (maddpg and random keep the config's), and for masac-ca+ its 16-value observation on the configured
+    layout ("plus" on "paper", "relative-plus" on "relative")."""
+    env = cfg.env
+    if algo in REWARDS:
+        env = replace(env, reward=algo)
+    if algo == "masac-ca+":
+        env = replace(env, observation=plus_layout(env.observation))
     return replace(cfg, env=env, train=replace(cfg.train, algo=algo))
 
 

@@ -148,3 +148,10 @@ def test_a_run_saved_before_the_relative_observation_keeps_the_papers():
     assert config_from_dict(data).env.observation == "paper"
     data["env"]["observation"] = "relative"
     assert config_from_dict(data).env.observation == "relative"
+
+
+def test_a_run_saved_before_layer_normalised_critics_keeps_plain_ones():
+    data = tomllib.loads(to_toml(Config()))
+    assert config_from_dict(data).sac.critic_norm is Config().sac.critic_norm is True
+    del data["sac"]["critic_norm"]  # as every run saved before session 8 (runs/reference/masac, maddpg)
+    assert config_from_dict(data).sac.critic_norm is False

@@ -62,6 +62,20 @@ def test_relative_observation_puts_goal_and_zone_in_the_body_frame():
     assert rel.obs_dim == 10 and obs_fields("relative")[0][4:8] == ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")
 
 
+def test_relative_tgo_observation_shows_the_wingman_the_leaders_speed_and_t_go_gap():
+    # leader 3 km from the goal at 150 m/s (t_go 20 s); wingman 3.3 km at 150 m/s (22 s)
+    env = make_env(wingmen=2, observation="relative-tgo")
+    aside = {"x": 5000.0, "y": 3000.0, "heading": np.pi / 2, "speed": 150.0}  # flying across: V_C floored at 1 m/s
+    obs = env.reset(scenario=scenario(wingmen=scenario()["wingmen"] + [aside]))
+    assert obs.shape == (1, 3, 12) and env.state().shape == (1, 36)
+    np.testing.assert_array_equal(obs[0, 0, 10:], 0.0)
+    np.testing.assert_allclose(obs[0, 1:, 10], 0.0, atol=1e-6)  # 150 m/s is mid-range for the leader
+    np.testing.assert_allclose(obs[0, 1, 11], (20.0 - 22.0) / 10.0, atol=1e-6)
+    assert obs[0, 2, 11] == -1.0  # clipped at tgo_cap = 10 s
+    np.testing.assert_array_equal(obs[..., :10], make_env(wingmen=2).reset(scenario=scenario(wingmen=scenario()["wingmen"] + [aside])))
+    assert obs_fields("relative-tgo")[1][-2:] == ("leader_speed", "tgo_gap")
+
+
 def test_same_seed_same_rollout_different_seed_differs():
     a, b, c = (make_env(n_envs=8, seed=s) for s in (7, 7, 8))
     for env in (a, b, c):

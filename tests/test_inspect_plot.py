@@ -59,7 +59,9 @@ def test_inspect_json_matches_the_run_file(runs):
     assert {c["name"] for c in info["checkpoints"]} == {"latest", "best"}
     assert info["evals"]["sweep"]["attrs"]["episodes"] == 10
     assert info["config"]["wingmen"] == 1 and info["algo"] == "masac-ca"
-    assert cli("inspect", str(runs[0] / "run.h5")).exit_code == 0  # the rich tables, from the file itself
+    assert info["config"]["critic_norm"] is True and info["config"]["policy_avg_tau"] == 0.001  # the defaults
+    tables = cli("inspect", str(runs[0] / "run.h5"))  # the rich tables, from the file itself
+    assert tables.exit_code == 0 and "layer-normalised" in tables.stdout
 
 
 def test_inspect_a_live_run_and_a_killed_one(tmp_path):

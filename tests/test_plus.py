@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,9 +16,10 @@ from typer.testing import CliRunner
 from swarmctl.cli import app
 from swarmctl.config import TERMS, Config
 from swarmctl.env import parallel_env
-from swarmctl.env.observations import LEADER_PLUS, REL_SCALE, WINGMAN_PLUS, obs_fields
+from swarmctl.env.observations import LEADER_PLUS, REL_SCALE, WINGMAN_PLUS, WINGMAN_RELATIVE_PLUS, obs_fields
+from swarmctl.training import resolve_algo
 from swarmctl.export import run_exported
-from tests.helpers import make_env, scenario
+from tests.helpers import hand_wrap, make_env, scenario
 
 FOLLOW = TERMS.index("follow")
 SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32"]
@@ -51,6 +53,36 @@ def test_plus_observation_values_by_hand():
     assert obs_fields("plus") == (obs_fields("paper")[0] + LEADER_PLUS, obs_fields("paper")[1] + WINGMAN_PLUS)
 
 
+def test_relative_plus_observation_in_the_wingmans_body_frame():
+    """masac-ca+ on the default "relative" layout: the slot and the nearest UAV as (forward,
+    left) of the wingman, the leader's heading relative to its own."""
+    turned = scenario(wingmen=[{"x": 4700.0, "y": 4000.0, "heading": math.pi / 2, "speed": 150.0},
+                               {"x": 5000.0, "y": 3000.0, "heading": -3.0, "speed": 150.0}], obstacles=[])
+    env = make_env(wingmen=2, obstacles=0, observation="relative-plus")
+    obs = env.reset(scenario=turned)
+    assert obs.shape == (1, 3, 16)
+    leader, w1, w2 = (5000.0, 4000.0), (4700.0, 4000.0), (5000.0, 3000.0)
+    q1 = (leader[0] + 300.0, leader[1])
+    # w1 heads north (+y): forward = dy, left = -dx
+    np.testing.assert_allclose(obs[0, 1, 10:12], [0.0, -(q1[0] - w1[0]) / REL_SCALE], atol=1e-6)
+    np.testing.assert_allclose(obs[0, 1, 12:14], [0.0, -(leader[0] - w1[0]) / REL_SCALE], atol=1e-6)
+    c, s = math.cos(-3.0), math.sin(-3.0)  # w2: nearest is the leader, 1 km north
+    np.testing.assert_allclose(obs[0, 2, 12:14], [1000.0 * s / REL_SCALE, 1000.0 * c / REL_SCALE], atol=1e-6)
+    lead_heading = env.heading[0, 0]
+    np.testing.assert_allclose(obs[0, 1, 15], hand_wrap(lead_heading - math.pi / 2) / math.pi, atol=1e-6)
+    np.testing.assert_allclose(obs[0, 2, 15], hand_wrap(lead_heading + 3.0) / math.pi, atol=1e-6)
+    np.testing.assert_allclose(obs[0, 1:, 14], obs[0, 0, 3])
+    np.testing.assert_array_equal(obs[0, 0, 10:], 0.0)
+    relative = make_env(wingmen=2, obstacles=0, observation="relative").reset(scenario=turned)
+    np.testing.assert_array_equal(obs[..., :10], relative)  # the first ten values are the "relative" layout's
+    assert obs_fields("relative-plus")[1] == obs_fields("relative")[1] + WINGMAN_RELATIVE_PLUS
+    # masac-ca+ picks the 16-value layout that extends the configured one
+    assert resolve_algo(Config(), "masac-ca+").env.observation == "relative-plus"
+    paper = Config(env=replace(Config().env, observation="paper"))
+    assert resolve_algo(paper, "masac-ca+").env.observation == "plus"
+    assert resolve_algo(paper, "masac").env == replace(paper.env, reward="masac")
+
+
 def test_slot_pull_adds_to_follow_only_for_wingmen():
     plus = make_env(wingmen=2, obstacles=0, observation="plus", reward="masac-ca+")
     paper = make_env(wingmen=2, obstacles=0)
@@ -66,11 +98,12 @@ def test_slot_pull_adds_to_follow_only_for_wingmen():
     assert (diff[0, 1:, FOLLOW] < 0).all()
 
 
-def test_plus_parallel_api_test():
+@pytest.mark.parametrize("layout", ["plus", "relative-plus"])
+def test_plus_parallel_api_test(layout):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        parallel_api_test(parallel_env(wingmen=2, observation="plus", reward="masac-ca+"), num_cycles=200)
-    env = parallel_env(wingmen=2, observation="plus")
+        parallel_api_test(parallel_env(wingmen=2, observation=layout, reward="masac-ca+"), num_cycles=200)
+    env = parallel_env(wingmen=2, observation=layout)
     assert env.observation_space("wingman_1").shape == (16,)
 
 
@@ -88,6 +121,7 @@ def test_plus_trains_evaluates_with_more_wingmen_and_exports(tmp_path):
     assert result.exit_code == 0, result.output
     manifest = json.loads((out / "policy.json").read_text())
     assert manifest["input"]["shape"] == ["batch", 16]
-    assert manifest["observation"]["wingman"][-6:] == list(WINGMAN_PLUS)
+    assert manifest["observation"]["layout"] == "relative-plus"  # masac-ca+ on the default layout
+    assert manifest["observation"]["wingman"][-6:] == list(WINGMAN_RELATIVE_PLUS)
     obs = np.random.default_rng(1).uniform(-1, 1, (8, 16)).astype(np.float32)
     assert run_exported("onnx", out / "wingman.onnx", obs).shape == (8, 2)

@@ -32,14 +32,21 @@ def tiny_batch(seed=0) -> RoleBatch:
     )
 
 
-def mlp(params, member, x):
-    """Plain per-member MLP: the reference the stacked networks must match."""
+def mlp(params, member, x, norm=False):
+    """Plain per-member MLP: the reference the stacked networks must match. `norm`: each hidden
+    pre-activation standardised over its units (`sac.critic_norm`, the critics' default)."""
     ws, bs = params[: len(params) // 2], params[len(params) // 2 :]
     for i, (w, b) in enumerate(zip(ws, bs)):
         x = x @ w[member] + b[member, 0]
         if i < len(ws) - 1:
+            if norm:
+                x = (x - x.mean(-1, keepdim=True)) / torch.sqrt(x.var(-1, unbiased=False, keepdim=True) + 1e-5)
             x = torch.relu(x)
     return x
+
+
+def critic(params, member, x):
+    return mlp(params, member, x, norm=True)
 
 
 def params_of(net):
@@ -59,8 +66,8 @@ def test_update_matches_equations_17_to_20():
     for role in range(2):
         s, a, r, s2, d = batch.state[role], batch.action[role], batch.reward[role], batch.next_state[role], batch.done[role]
         # Eq. (17): U_q = r + gamma (1 - d) V_target(S'), loss = mean (Q_i - U_q)^2 summed over i
-        u_q = r + gamma * (1 - d) * mlp(vf_t, role, s2)[:, 0]
-        q = [mlp(qf, 2 * role + i, torch.cat([s, a], -1))[:, 0] for i in (0, 1)]
+        u_q = r + gamma * (1 - d) * critic(vf_t, role, s2)[:, 0]
+        q = [critic(qf, 2 * role + i, torch.cat([s, a], -1))[:, 0] for i in (0, 1)]
         expected_q = sum(((qi - u_q) ** 2).mean() for qi in q)
         assert math.isclose(stats.qf_loss[role], float(expected_q), rel_tol=1e-5)
         assert math.isclose(stats.q_mean[role], float(q[0].mean()), rel_tol=1e-5)
@@ -78,10 +85,10 @@ def test_update_matches_equations_17_to_20():
     qf_new = params_of(learner.qf)  # critics after their step (Algorithm 1 order)
     for role in range(2):
         s = batch.state[role]
-        q_pi = [mlp(qf_new, 2 * role + i, torch.cat([s, pi[role]], -1))[:, 0] for i in (0, 1)]
+        q_pi = [critic(qf_new, 2 * role + i, torch.cat([s, pi[role]], -1))[:, 0] for i in (0, 1)]
         # Eq. (18): U_v = min_i Q_i(S, A~pi) - alpha log pi
         u_v = torch.min(q_pi[0], q_pi[1]) - alpha[role] * log_pi[role]
-        expected_v = ((mlp(vf, role, s)[:, 0] - u_v) ** 2).mean()
+        expected_v = ((critic(vf, role, s)[:, 0] - u_v) ** 2).mean()
         assert math.isclose(stats.vf_loss[role], float(expected_v), rel_tol=1e-4)
         # Eq. (20): L = mean(alpha log pi - Q0(S, A~pi))
         expected_actor = (alpha[role] * log_pi[role] - q_pi[0]).mean()
@@ -190,3 +197,20 @@ def test_bf16_matmuls_give_close_losses_and_fp32_parameters():
     np.testing.assert_allclose(b.qf_loss, a.qf_loss, rtol=0.05)
     assert all(p.dtype == torch.float32 for p in half.qf.parameters())
     assert half.act(np.zeros((2, 3, 10), np.float32)).dtype == np.float32
+
+
+def test_critic_layer_norm_normalises_hidden_layers_of_the_critics_only():
+    """`sac.critic_norm` (not in the paper): each hidden pre-activation of Q and V is
+    standardised over its units; the actors are unchanged."""
+    from swarmctl.learner.nets import StackedMLP
+
+    net = StackedMLP(2, (5, 8, 1), init_std=0.5, generator=torch.Generator().manual_seed(0), layer_norm=True)
+    x = torch.randn(2, 7, 5)
+    for member in range(2):
+        torch.testing.assert_close(net(x)[member], critic(params_of(net), member, x[member]))
+    normed = SacLearner(n_uavs=2, cfg=SacConfig(), seed=3)  # the default since session 8
+    plain = SacLearner(n_uavs=2, cfg=replace(SacConfig(), critic_norm=False), seed=3)
+    assert normed.qf.layer_norm and normed.vf.layer_norm and normed.vf_target.layer_norm and not normed.actor.layer_norm
+    assert not plain.qf.layer_norm
+    obs = np.random.default_rng(0).uniform(-1, 1, (4, 2, 10)).astype(np.float32)
+    np.testing.assert_array_equal(normed.act(obs, deterministic=True), plain.act(obs, deterministic=True))

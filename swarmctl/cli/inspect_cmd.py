@@ -46,6 +46,7 @@ def render(info: dict, console: Console) -> None:
     zones = f"{c['obstacles']}..{c['obstacles_max']}" if c.get("obstacles_max") else c["obstacles"]
     head.add_row("swarm", f"1 leader + {c['wingmen']} wingmen, {zones} obstacles, {c['scenario']} scenario, {c['observation']} observation, dt {c['dt']:g} s")
     head.add_row("schedule", f"{c['episodes_target']} episodes, seed {c['seed']}, {c['updates_per_step']:g} updates/step, batch {c['batch_size']}, gamma {c['gamma']:g}, {c['n_step']}-step targets"
+                 + (", layer-normalised critics" if c.get("critic_norm") else "")
                  + (f", averaged actor (tau {c['policy_avg_tau']:g})" if c["policy_avg_tau"] > 0 else ""))
     last = "-" if p["success_last_100"] is None else f"{p['success_last_100']:.1%}"
     head.add_row("progress", f"{p['episodes']} episodes, success (last 100) {last}, {p['env_steps']} env steps, {p['updates']} updates, {p['wall_time_s']:.0f} s")

@@ -10,6 +10,16 @@ Leader:  six zeros (the leader keeps the paper's observation: anything it saw of
 Wingman: [own slot Q_k - self (2), nearest other UAV - self (2), leader v (scaled as the
           leader's own), leader psi / pi]
 
+"relative-plus" (masac-ca+ on the "relative" layout): the same six values with the slot and
+the nearest UAV in the wingman's body frame (forward, left) / REL_SCALE and the leader's
+heading relative to the wingman's own, wrapped to (-pi, pi], / pi.
+
+"relative-tgo" (not in the paper): the "relative" layout and two more values, zeros for the
+leader; for a wingman the leader's speed (scaled as the leader's own) and the t_go gap of
+Eq. (16), (t_go,leader - t_go,self) clipped to +-tgo_cap and divided by it: what the
+wingman's dtgo reward compares, which the paper's wingman cannot see (> 0: the leader needs
+longer, slow down or wait).
+
 "relative" (not in the paper; same 10 columns) replaces the goal's and the nearest zone's
 plane coordinates (columns 4-7) by their offsets from the UAV in its body frame
 (forward, left), the goal's divided by GOAL_SCALE = 5 km, the zone centre's by REL_SCALE:
@@ -33,6 +43,7 @@ if TYPE_CHECKING:
 
 OBS_DIM = 10
 PLUS_DIM = 16
+TGO_DIM = 12
 OBS_BOUND = 1.5
 REL_SCALE = 2000.0  # m: relative vectors of the "plus" observation are divided by this
 GOAL_SCALE = 5000.0  # m: the "relative" observation's goal offset is divided by this
@@ -40,12 +51,25 @@ LEADER_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x",
 WINGMAN_FIELDS = ("x", "y", "heading", "speed", "goal_x", "goal_y", "obstacle_x", "obstacle_y", "leader_x", "leader_y")
 LEADER_PLUS = ("zero_10", "zero_11", "zero_12", "zero_13", "zero_14", "zero_15")
 WINGMAN_PLUS = ("slot_dx", "slot_dy", "nearest_dx", "nearest_dy", "leader_speed", "leader_heading")
+WINGMAN_RELATIVE_PLUS = ("slot_forward", "slot_left", "nearest_forward", "nearest_left", "leader_speed", "leader_heading_rel")
+LEADER_TGO = ("zero_10", "zero_11")
+WINGMAN_TGO = ("leader_speed", "tgo_gap")
 RELATIVE = ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")  # replace columns 4-7
+BODY_FRAME = ("relative", "relative-plus", "relative-tgo")  # layouts with the goal and zone in the body frame
+PLUS_LAYOUTS = ("plus", "relative-plus")  # masac-ca+'s 16-value layouts
+
+
+def plus_layout(observation: str) -> str:
+    """masac-ca+'s 16-value layout on top of a base layout: "relative-plus" for the body-frame
+    layouts, "plus" for the paper's."""
+    return "relative-plus" if observation in BODY_FRAME else "plus"
 
 
 def obs_dim(observation: str) -> int:
-    """Values per UAV observation: 10 for "paper", 16 for "plus"."""
-    return PLUS_DIM if observation == "plus" else OBS_DIM
+    """Values per UAV observation: 10 for "paper" and "relative", 12 for "relative-tgo", 16 for the plus layouts."""
+    if observation == "relative-tgo":
+        return TGO_DIM
+    return PLUS_DIM if observation in PLUS_LAYOUTS else OBS_DIM
 
 
 def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -54,6 +78,12 @@ def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
         return LEADER_FIELDS + LEADER_PLUS, WINGMAN_FIELDS + WINGMAN_PLUS
     if observation == "relative":
         return LEADER_FIELDS[:4] + RELATIVE + LEADER_FIELDS[8:], WINGMAN_FIELDS[:4] + RELATIVE + WINGMAN_FIELDS[8:]
+    if observation == "relative-plus":
+        leader, wingman = obs_fields("relative")
+        return leader + LEADER_PLUS, wingman + WINGMAN_RELATIVE_PLUS
+    if observation == "relative-tgo":
+        leader, wingman = obs_fields("relative")
+        return leader + LEADER_TGO, wingman + WINGMAN_TGO
     return LEADER_FIELDS, WINGMAN_FIELDS
 
 
@@ -89,7 +119,7 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out[..., 2] = heading / np.pi
     span = np.maximum(env.speed_max - env.speed_min, 1e-9)
     out[..., 3] = 2.0 * (env.speed[rows] - env.speed_min) / span - 1.0
-    relative = cfg.observation == "relative"  # columns 4-7 in the body frame instead of the plane
+    relative = cfg.observation in BODY_FRAME  # columns 4-7 in the body frame instead of the plane
     if relative:
         out[..., 4:6] = body_frame(goal[:, None, :] - pos, heading) / GOAL_SCALE
     else:
@@ -111,8 +141,10 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out[:, 0, 9] = env.arrived[rows][:, 0]
     out[:, 1:, 8] = out[:, :1, 0]
     out[:, 1:, 9] = out[:, :1, 1]
-    if cfg.observation == "plus":
-        _observe_plus(env, rows, out)
+    if cfg.observation in PLUS_LAYOUTS:
+        _observe_plus(env, rows, out, body=cfg.observation == "relative-plus")
+    if cfg.observation == "relative-tgo":
+        _observe_tgo(env, rows, out)
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
 
@@ -123,8 +155,24 @@ def body_frame(vec: np.ndarray, heading: np.ndarray) -> np.ndarray:
     return np.stack([vec[..., 0] * c + vec[..., 1] * s, vec[..., 1] * c - vec[..., 0] * s], axis=-1)
 
 
-def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray) -> None:
-    """Fill columns 10..15 of `out` (k, N, 16) with the "plus" values (see the module docstring)."""
+def _observe_tgo(env: "SwarmEnv", rows, out: np.ndarray) -> None:
+    """Fill columns 10, 11 of `out` (k, N, 12): zeros for the leader; the leader's scaled speed
+    and the clipped t_go gap (t_go,0 - t_go,k) / tgo_cap for wingman k (Eq. 16's t_go = d / V_C,
+    V_C = max(v cos(phi), tgo_speed_floor), 0 once arrived)."""
+    rc = env.reward_cfg
+    pos, heading, arrived = env.pos[rows], env.heading[rows], env.arrived[rows]
+    to_goal = env.goal[rows][:, None, :] - pos
+    err = heading - np.arctan2(to_goal[..., 1], to_goal[..., 0])
+    closing = np.maximum(env.speed[rows] * np.cos(err), rc.tgo_speed_floor)  # cos is 2 pi periodic: no wrap needed
+    tgo = np.where(arrived, 0.0, np.hypot(to_goal[..., 0], to_goal[..., 1]) / closing)  # (k, N) s
+    out[:, 0, 10:12] = 0.0
+    out[:, 1:, 10] = out[:, :1, 3]
+    out[:, 1:, 11] = np.clip(tgo[:, :1] - tgo[:, 1:], -rc.tgo_cap, rc.tgo_cap) / rc.tgo_cap
+
+
+def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray, *, body: bool) -> None:
+    """Fill columns 10..15 of `out` (k, N, 16) with the "plus" values, in the wingmen's body
+    frame if `body` ("relative-plus"; see the module docstring)."""
     pos, alive = env.pos[rows], env.alive[rows]
     n_uavs = pos.shape[1]
     rel = pos[:, None, :, :] - pos[:, 1:, None, :]  # (k, K, N, 2): UAV j relative to wingman k
@@ -133,8 +181,14 @@ def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     dist = np.where(alive[:, None, :] & others, dist, np.inf)
     near = np.argmin(dist, axis=-1)  # (k, K)
     near_rel = np.take_along_axis(rel, near[..., None, None], axis=2)[:, :, 0]
+    slot_rel = pos[:, :1] + env.slot_offset - pos[:, 1:]  # (k, K, 2) Q_k - P_k, m
     out[:, 0, 10:] = 0.0
-    out[:, 1:, 10:12] = (pos[:, :1] + env.slot_offset - pos[:, 1:]) / REL_SCALE  # Q_k - P_k
-    out[:, 1:, 12:14] = np.where(np.isfinite(dist.min(axis=-1))[..., None], near_rel / REL_SCALE, 0.0)
     out[:, 1:, 14] = out[:, :1, 3]
-    out[:, 1:, 15] = out[:, :1, 2]
+    if body:
+        heading = env.heading[rows]  # (k, N) rad
+        slot_rel, near_rel = body_frame(slot_rel, heading[:, 1:]), body_frame(near_rel, heading[:, 1:])
+        out[:, 1:, 15] = np.angle(np.exp(1j * (heading[:, :1] - heading[:, 1:]))) / np.pi
+    else:
+        out[:, 1:, 15] = out[:, :1, 2]
+    out[:, 1:, 10:12] = slot_rel / REL_SCALE
+    out[:, 1:, 12:14] = np.where(np.isfinite(dist.min(axis=-1))[..., None], near_rel / REL_SCALE, 0.0)

@@ -44,7 +44,7 @@ class MaddpgLearner:
         self.gen = torch.Generator().manual_seed(seed)
         hidden = tuple(cfg.hidden)
         self.actor = StackedMLP(N_ROLES, (obs_dim, *hidden, ACT_DIM), init_std=cfg.init_std, generator=self.gen)
-        self.critic = StackedMLP(N_ROLES, (obs_dim * n_uavs + ACT_DIM * n_uavs, *hidden, 1), init_std=cfg.init_std, generator=self.gen)
+        self.critic = StackedMLP(N_ROLES, (obs_dim * n_uavs + ACT_DIM * n_uavs, *hidden, 1), init_std=cfg.init_std, generator=self.gen, layer_norm=cfg.critic_norm)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)

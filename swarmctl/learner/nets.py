@@ -21,15 +21,17 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 class StackedMLP(nn.Module):
     """E MLPs with ReLU hidden layers: x (E, B, in) -> (E, B, out).
 
-    Weights ~ N(0, init_std) (Table 1), biases 0.
+    Weights ~ N(0, init_std) (Table 1), biases 0. `layer_norm` normalises every hidden
+    layer's pre-activations over its units (no learned gain or bias; not in the paper).
     """
 
     def __init__(
         self, members: int, sizes: tuple[int, ...], *, init_std: float, generator: torch.Generator | None = None,
-        compute_dtype: torch.dtype = torch.float32,
+        compute_dtype: torch.dtype = torch.float32, layer_norm: bool = False,
     ):
         super().__init__()
         self.members = members
+        self.layer_norm = layer_norm
         self.compute_dtype = compute_dtype  # bfloat16: matmuls in bf16, parameters and output in fp32
         self.sizes = tuple(sizes)
         self.weights = nn.ParameterList()
@@ -52,6 +54,8 @@ class StackedMLP(nn.Module):
         for i, (w, b) in enumerate(zip(ws, bs)):
             x = torch.baddbmm(b.to(x.dtype), x, w.to(x.dtype)) if cast else torch.baddbmm(b, x, w)
             if i < n - 1:
+                if self.layer_norm:
+                    x = nn.functional.layer_norm(x, x.shape[-1:])
                 x = torch.relu(x)
         return x.float() if cast else x
 

@@ -57,9 +57,10 @@ class SacLearner:
         opts = {"init_std": cfg.init_std, "compute_dtype": torch.bfloat16 if cfg.bf16 else torch.float32}
         self.actor = StackedMLP(N_ROLES, (obs_dim, *hidden, 2 * ACT_DIM), generator=self.gen, **opts)
         # members 2r and 2r + 1 are role r's Q0 and Q1
-        self.qf = StackedMLP(2 * N_ROLES, (state_dim + ACT_DIM, *hidden, 1), generator=self.gen, **opts)
-        self.vf = StackedMLP(N_ROLES, (state_dim, *hidden, 1), generator=self.gen, **opts)
-        self.vf_target = StackedMLP(N_ROLES, (state_dim, *hidden, 1), **opts)
+        critic = opts | {"layer_norm": cfg.critic_norm}
+        self.qf = StackedMLP(2 * N_ROLES, (state_dim + ACT_DIM, *hidden, 1), generator=self.gen, **critic)
+        self.vf = StackedMLP(N_ROLES, (state_dim, *hidden, 1), generator=self.gen, **critic)
+        self.vf_target = StackedMLP(N_ROLES, (state_dim, *hidden, 1), **critic)
         self.vf_target.load_state_dict(self.vf.state_dict())
         self.vf_target.requires_grad_(False)
         self.log_alpha = torch.full((N_ROLES,), math.log(cfg.initial_alpha), requires_grad=True)
