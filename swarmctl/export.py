@@ -116,14 +116,14 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     text = to_toml(cfg)
     averaged = getattr(policy.learner, "actor_avg", None) is not None  # sac.policy_avg_tau > 0 (SAC variants)
     leader_fields, wingman_fields = obs_fields(env.observation)
-    plus = {"plus fields": f"relative vectors / {REL_SCALE:g} m (see swarmctl.env.observations); leader_speed, "
-            "leader_heading as speed, heading"} if env.observation == "plus" else {}
-    if env.observation == "relative-tgo":
-        plus = {"leader_speed, tgo_gap": "wingmen: the leader's speed as speed; (t_go,leader - t_go,self) clipped to "
-                f"+-{cfg.reward.tgo_cap:g} s, / {cfg.reward.tgo_cap:g} (Eq. 16); zeros for the leader"}
-    if env.observation == "relative-plus":
-        plus = {"plus fields": f"slot and nearest UAV in the body frame (forward, left) / {REL_SCALE:g} m; leader_speed "
-                "as speed; leader_heading_rel: leader heading minus own, wrapped, / pi"}
+    extra = {  # the layouts' columns beyond the first ten
+        "plus": {"plus fields": f"relative vectors / {REL_SCALE:g} m (see swarmctl.env.observations); leader_speed, "
+                 "leader_heading as speed, heading"},
+        "relative-plus": {"plus fields": f"slot and nearest UAV in the body frame (forward, left) / {REL_SCALE:g} m; "
+                          "leader_speed as speed; leader_heading_rel: leader heading minus own, wrapped, / pi"},
+        "relative-tgo": {"leader_speed, tgo_gap": "wingmen: the leader's speed as speed; (t_go,leader - t_go,self) "
+                         f"clipped to +-{cfg.reward.tgo_cap:g} s, / {cfg.reward.tgo_cap:g} (Eq. 16); zeros for the leader"},
+    }.get(env.observation, {})
 
     def speed(limits) -> dict:
         return {"v_min_m_s": limits.speed_min, "v_max_m_s": limits.speed_max}
@@ -147,7 +147,7 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
                    else {"goal_x, goal_y, obstacle_x, obstacle_y, leader_x, leader_y": "as x, y"}),
                 "of, win": "0 or 1 (leader only: inside 2 R_O of the nearest zone; arrived)",
                 "clip": [-OBS_BOUND, OBS_BOUND],
-                **plus,
+                **extra,
             },
             "speed_ranges": {"leader": speed(env.leader), "wingman": speed(env.wingman)},
         },

@@ -15,7 +15,7 @@ import numpy as np
 
 from swarmctl.config import EnvConfig, RewardConfig
 from swarmctl.env import metrics as M
-from swarmctl.env.geometry import norm2, segment_distance, wrap_angle
+from swarmctl.env.geometry import norm2, segment_distance, time_to_go, wrap_angle
 from swarmctl.env.observations import nearest_obstacle, obs_dim, observe
 from swarmctl.env.rewards import REWARD_FUNCTIONS, StepContext
 from swarmctl.env.scenarios import Layout, generate, layout_from_placement
@@ -256,8 +256,7 @@ class SwarmEnv:
         near_idx, near_dist = nearest_obstacle(obst_dist, self.obst_radius)
         near_r = np.take_along_axis(self.obst_radius, near_idx[:, 0:1], axis=1)[:, 0] if obst.shape[1] else np.ones(self.n_envs)
         leader_of = near_dist[:, 0] < 2.0 * near_r
-        closing = np.maximum(speed * np.cos(heading_error), rc.tgo_speed_floor)
-        tgo = np.where(arrived, 0.0, dist_goal / closing)
+        tgo = time_to_go(dist_goal, speed, heading_error, arrived, rc.tgo_speed_floor)
         edge_dist = np.stack([pos[..., 0], cfg.width - pos[..., 0], pos[..., 1], cfg.height - pos[..., 1]], axis=-1)
         ctx = StepContext(
             pos=pos, vel=speed[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1), speed=speed,

@@ -39,6 +39,17 @@ def segment_distance(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     return np.sqrt(cx * cx + cy * cy)
 
 
+def time_to_go(dist: np.ndarray, speed: np.ndarray, heading_error: np.ndarray, arrived: np.ndarray,
+               speed_floor: float) -> np.ndarray:
+    """Eq. (16)'s remaining-time estimate t_go = d / V_C in s, V_C = max(v cos(phi), speed_floor).
+
+    dist (m), speed (m/s), heading_error phi (rad, wrapped or not), arrived (bool), all of one
+    shape; 0 where arrived.
+    """
+    closing = np.maximum(speed * np.cos(heading_error), speed_floor)
+    return np.where(arrived, 0.0, dist / closing)
+
+
 def bearing(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """Bearing angle (rad, counter-clockwise from +x) from points `src` to `dst`, both (..., 2)."""
     return np.arctan2(dst[..., 1] - src[..., 1], dst[..., 0] - src[..., 0])

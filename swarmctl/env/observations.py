@@ -38,6 +38,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from swarmctl.env.geometry import norm2, time_to_go, wrap_angle
+
 if TYPE_CHECKING:
     from swarmctl.env.core import SwarmEnv
 
@@ -67,9 +69,7 @@ def plus_layout(observation: str) -> str:
 
 def obs_dim(observation: str) -> int:
     """Values per UAV observation: 10 for "paper" and "relative", 12 for "relative-tgo", 16 for the plus layouts."""
-    if observation == "relative-tgo":
-        return TGO_DIM
-    return PLUS_DIM if observation in PLUS_LAYOUTS else OBS_DIM
+    return {"relative-tgo": TGO_DIM, "plus": PLUS_DIM, "relative-plus": PLUS_DIM}.get(observation, OBS_DIM)
 
 
 def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -160,11 +160,10 @@ def _observe_tgo(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     and the clipped t_go gap (t_go,0 - t_go,k) / tgo_cap for wingman k (Eq. 16's t_go = d / V_C,
     V_C = max(v cos(phi), tgo_speed_floor), 0 once arrived)."""
     rc = env.reward_cfg
-    pos, heading, arrived = env.pos[rows], env.heading[rows], env.arrived[rows]
+    pos, heading = env.pos[rows], env.heading[rows]
     to_goal = env.goal[rows][:, None, :] - pos
-    err = heading - np.arctan2(to_goal[..., 1], to_goal[..., 0])
-    closing = np.maximum(env.speed[rows] * np.cos(err), rc.tgo_speed_floor)  # cos is 2 pi periodic: no wrap needed
-    tgo = np.where(arrived, 0.0, np.hypot(to_goal[..., 0], to_goal[..., 1]) / closing)  # (k, N) s
+    err = heading - np.arctan2(to_goal[..., 1], to_goal[..., 0])  # unwrapped: t_go only takes its cosine
+    tgo = time_to_go(norm2(to_goal), env.speed[rows], err, env.arrived[rows], rc.tgo_speed_floor)  # (k, N) s
     out[:, 0, 10:12] = 0.0
     out[:, 1:, 10] = out[:, :1, 3]
     out[:, 1:, 11] = np.clip(tgo[:, :1] - tgo[:, 1:], -rc.tgo_cap, rc.tgo_cap) / rc.tgo_cap
@@ -187,7 +186,7 @@ def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray, *, body: bool) -> None
     if body:
         heading = env.heading[rows]  # (k, N) rad
         slot_rel, near_rel = body_frame(slot_rel, heading[:, 1:]), body_frame(near_rel, heading[:, 1:])
-        out[:, 1:, 15] = np.angle(np.exp(1j * (heading[:, :1] - heading[:, 1:]))) / np.pi
+        out[:, 1:, 15] = wrap_angle(heading[:, :1] - heading[:, 1:]) / np.pi
     else:
         out[:, 1:, 15] = out[:, :1, 2]
     out[:, 1:, 10:12] = slot_rel / REL_SCALE
