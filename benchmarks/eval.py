@@ -54,7 +54,8 @@ def loop(policy: LoadedPolicy, wingmen: int, obstacles: list[int], episodes: int
             obs, _ = env.reset(seed=10_000 * m + e)
             while env.agents:
                 names = env.possible_agents
-                stacked = np.stack([obs.get(a, np.zeros(10, np.float32)) for a in names])[None]
+                blank = np.zeros(env.observation_space(names[0]).shape, np.float32)  # a gone UAV's row
+                stacked = np.stack([obs.get(a, blank) for a in names])[None]
                 act = policy.act(stacked)[0]
                 obs, *_ = env.step({a: act[i] for i, a in enumerate(names) if a in env.agents})
     return time.perf_counter() - t0

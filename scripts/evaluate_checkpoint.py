@@ -4,7 +4,8 @@
 
 Builds the run's env at the given dt, steps `episodes` fresh episodes of its scenario in one
 batch with the deterministic policy (tanh of the actor's mean) and prints MSR, the outcome
-mix and the Table 3 means as one JSON line.
+mix (`wingmen_late` includes episodes in which a wingman was lost: `wingman_lost_episodes`)
+and the Table 3 means as one JSON line.
 """
 
 import argparse
@@ -45,6 +46,7 @@ def main() -> None:
         "run": str(args.run), "checkpoint": args.which, "live": args.live, "episodes_trained": policy.episodes_trained,
         "dt": args.dt, "episodes": len(rec), "seed": args.seed, "msr": float(rec.success.mean()),
         "outcomes": dict(zip(OUTCOMES, np.bincount(rec.outcome, minlength=len(OUTCOMES)).tolist())),
+        "wingman_lost_episodes": int((rec.wingmen_lost > 0).sum()),  # a wingman hit a zone or left the plane
         "fkr": float(rec.fkr.mean()), "fkr_leader_distance": float(rec.fkr_leader_distance.mean()),
         "duration": float(rec.steps.mean()), "path_length": float(rec.path_length.mean()),
         "energy": float(rec.energy.mean()), "collisions": int(rec.collisions.sum()), "abruptness": float(rec.abruptness.mean()),

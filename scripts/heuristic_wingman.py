@@ -44,9 +44,10 @@ AVOID = 700.0  # m, zone-centre distance below which turns bend away from the zo
 
 
 def heuristic_wingmen(obs: np.ndarray, slot: np.ndarray, cfg, dt: float, switch: float) -> np.ndarray:
-    """Actions (n, K, 2) in [-1, 1] for the wingmen's observations obs (n, K, 10), in the
-    "paper" or the "relative" layout (`cfg.observation`; the goal and zone are turned back
-    into plane coordinates from the wingman's own position and heading).
+    """Actions (n, K, 2) in [-1, 1] for the wingmen's observations obs (n, K, D), in the
+    "paper", "relative" or "relative-tgo" layout (`cfg.observation`; the goal and zone are
+    turned back into plane coordinates from the wingman's own position and heading; the
+    first 10 columns are used, "relative-tgo"'s two extra ones are not).
 
     slot (K, 2) m: each wingman's slot offset from the leader; cfg: EnvConfig (plane size,
     wingman kinematics); dt s; switch m: leader-to-goal distance at which wingmen head for the goal.
@@ -55,7 +56,7 @@ def heuristic_wingmen(obs: np.ndarray, slot: np.ndarray, cfg, dt: float, switch:
     x, y = (obs[..., 0] + 1) * w / 2, (obs[..., 1] + 1) * h / 2
     psi = obs[..., 2] * np.pi
     v = wm.speed_min + (obs[..., 3] + 1) * (wm.speed_max - wm.speed_min) / 2
-    if cfg.observation == "relative":  # (forward, left) back to the plane: the inverse rotation
+    if cfg.observation in ("relative", "relative-tgo"):  # (forward, left) back to the plane: the inverse rotation
         gx, gy = np.moveaxis(body_frame(obs[..., 4:6] * GOAL_SCALE, -psi), -1, 0) + np.stack([x, y])
         ox, oy = np.moveaxis(body_frame(obs[..., 6:8] * REL_SCALE, -psi), -1, 0) + np.stack([x, y])
     else:
@@ -101,8 +102,8 @@ def main() -> None:
     args = ap.parse_args()
     torch_threads()
     pol = load_policy(args.run)
-    if pol.learner is None or pol.cfg.env.observation not in ("paper", "relative"):
-        raise SystemExit("needs a SAC/MADDPG run with the paper's or the relative observation")
+    if pol.learner is None or pol.cfg.env.observation not in ("paper", "relative", "relative-tgo"):
+        raise SystemExit("needs a SAC/MADDPG run with the paper's, the relative or the relative-tgo observation")
     env_cfg = replace(pol.cfg.env, dt=args.dt)
     slot = SwarmEnv(env_cfg, pol.cfg.reward, n_envs=1, seed=0).slot_offset  # (K, 2), a constant of the formation
 

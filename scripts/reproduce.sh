@@ -13,19 +13,23 @@ OUT=${OUT:-runs/repro}
 SEEDS=${SEEDS:-"0 1 2 3 4"}
 EVAL_SEED=${EVAL_SEED:-2026}
 # The defaults: 3-step targets (`sac.n_step = 3`, session 5), the goal and nearest zone in
-# the body frame (`env.observation = "relative"`) and an averaged evaluation actor
-# (`sac.policy_avg_tau = 0.001`), both session 7, and layer-normalised critics
-# (`sac.critic_norm = true`, session 8); docs/model.md deviations 31-34.
-# MASAC-CA is trained with the defaults (masac-ca-s*) and four ablations: session 7's
-# defaults, plain critics (masac-ca-nonorm-s*); session 5-6's, also the paper's observation
-# and the live actor (masac-ca-paperobs-s*); the paper as written, that and one-step targets
-# (masac-ca-1step-s*); and session 7's defaults on 1..5 zones per training episode
-# (masac-ca-mixed-s*, configs/mixed-density.toml). masac-ca+ is trained with the defaults
-# (its 16-value "relative-plus" observation). The shipped baselines were trained before
-# sessions 5-8 and keep one-step targets, the paper's observation, plain critics and the live
-# actor; BASELINE_SET="" trains them with the defaults, like for like.
-S7="--set sac.critic_norm=false"
-PAPER="--set env.observation=paper --set sac.policy_avg_tau=0 $S7"
+# the body frame and an averaged evaluation actor (`sac.policy_avg_tau = 0.001`), both session
+# 7, layer-normalised critics (`sac.critic_norm = true`, session 8), and the wingman's collision
+# penalty -1500 with the leader's speed and t_go gap in its observation
+# (`env.observation = "relative-tgo"`, session 9); docs/model.md deviations 31-35.
+# MASAC-CA is trained with the defaults (masac-ca-s*) and five ablations: session 8's
+# defaults (masac-ca-s8-s*); session 7's, also plain critics (masac-ca-nonorm-s*); session
+# 5-6's, also the paper's observation and the live actor (masac-ca-paperobs-s*); the paper as
+# written, that and one-step targets (masac-ca-1step-s*); and session 7's defaults on 1..5
+# zones per training episode (masac-ca-mixed-s*, configs/mixed-density.toml). masac-ca+ is
+# trained with session 8's defaults (its 16-value "relative-plus" observation). The shipped
+# baselines were trained before sessions 5-9 and keep one-step targets, the paper's
+# observation, plain critics, the live actor and Table 2's P1; BASELINE_SET="" trains them
+# with the defaults, like for like.
+P500="--set reward.wingman.collision_penalty=-500"
+S8="--set env.observation=relative $P500"
+S7="$S8 --set sac.critic_norm=false"
+PAPER="--set env.observation=paper --set sac.policy_avg_tau=0 --set sac.critic_norm=false $P500"
 BASELINE_SET=${BASELINE_SET-"--set sac.n_step=1 $PAPER"}
 mkdir -p "$OUT" docs/figures
 
@@ -33,11 +37,12 @@ mkdir -p "$OUT" docs/figures
 #    A job is "name algo seed extra-options"; masac-ca+ (not in the paper) trains with 2 wingmen.
 jobs=()
 for seed in $SEEDS; do
-  jobs+=("masac-ca masac-ca $seed" "masac-ca-nonorm masac-ca $seed $S7" "masac-ca-paperobs masac-ca $seed $PAPER"
+  jobs+=("masac-ca masac-ca $seed" "masac-ca-s8 masac-ca $seed $S8" "masac-ca-nonorm masac-ca $seed $S7"
+         "masac-ca-paperobs masac-ca $seed $PAPER"
          "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER"
          "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7"
          "masac masac $seed $BASELINE_SET" "maddpg maddpg $seed $BASELINE_SET"
-         "masac-ca+ masac-ca+ $seed --wingmen 2")
+         "masac-ca+ masac-ca+ $seed --wingmen 2 $S8")
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

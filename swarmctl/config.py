@@ -95,7 +95,10 @@ class EnvConfig:
     arrival_window: float = 10.0  # T_max (s): wingmen must arrive within this time of the leader
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
-    observation: str = "relative"  # "relative" (10, goal and zone in the body frame; deviation 32) | "paper" (Section 3.3 (1)) | "plus", "relative-plus" (16: masac-ca+ on "paper", "relative")
+    # "relative-tgo" (12: "relative" plus, for wingmen, the leader's speed and the t_go gap; deviations 32, 35)
+    # | "relative" (10, goal and zone in the body frame) | "paper" (Section 3.3 (1))
+    # | "plus", "relative-plus" (16: masac-ca+ on "paper", on the body-frame layouts)
+    observation: str = "relative-tgo"
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)
@@ -234,6 +237,7 @@ class RewardConfig:
     wingman: RoleReward = field(
         default_factory=lambda: RoleReward(
             goal_reward=1000.0,
+            collision_penalty=-1500.0,  # NOT Table 2's -500 (deviation 35): wingmen flew into the zone
             heading_coef=5.0,
             formation_coef=400.0,
             stagnation_coef=1.0,

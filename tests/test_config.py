@@ -143,7 +143,7 @@ def test_a_run_saved_before_n_step_existed_keeps_its_one_step_targets():
 
 def test_a_run_saved_before_the_relative_observation_keeps_the_papers():
     data = tomllib.loads(to_toml(Config()))
-    assert config_from_dict(data).env.observation == Config().env.observation == "relative"
+    assert config_from_dict(data).env.observation == Config().env.observation == "relative-tgo"  # session 9
     del data["env"]["observation"]  # as every run saved before session 6 (runs/reference/maddpg)
     assert config_from_dict(data).env.observation == "paper"
     data["env"]["observation"] = "relative"

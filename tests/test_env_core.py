@@ -25,15 +25,17 @@ def rollout(env, steps, seed=1):
 
 
 def test_shapes_and_dtypes():
-    env = make_env(n_envs=5, wingmen=3, obstacles=4)
-    obs = env.reset()
-    assert obs.shape == (5, 4, 10) and obs.dtype == np.float32
-    assert env.state().shape == (5, 40)
-    np.testing.assert_array_equal(env.state()[:, 10:20], obs[:, 1])
-    res = env.step(np.zeros((5, 4, 2)))
-    assert res.reward.shape == (5, 4) and res.terms.shape == (5, 4, 10)
-    assert res.terminated.shape == (5, 4) and res.truncated.shape == (5,) and res.done.shape == (5,)
-    assert res.next_obs.shape == (5, 4, 10)
+    for observation, d in (("relative-tgo", 12), ("relative", 10), ("paper", 10), ("relative-plus", 16)):
+        env = make_env(n_envs=5, wingmen=3, obstacles=4, observation=observation)
+        obs = env.reset()
+        assert obs.shape == (5, 4, d) and obs.dtype == np.float32
+        assert env.state().shape == (5, 4 * d)
+        np.testing.assert_array_equal(env.state()[:, d:2 * d], obs[:, 1])
+        res = env.step(np.zeros((5, 4, 2)))
+        assert res.reward.shape == (5, 4) and res.terms.shape == (5, 4, 10)
+        assert res.terminated.shape == (5, 4) and res.truncated.shape == (5,) and res.done.shape == (5,)
+        assert res.next_obs.shape == (5, 4, d)
+    assert make_env().reset().shape[-1] == 12  # the default: "relative-tgo" (session 9)
 
 
 def test_observations_normalised_and_finite():
@@ -49,7 +51,7 @@ def test_observations_normalised_and_finite():
 
 def test_relative_observation_puts_goal_and_zone_in_the_body_frame():
     # leader at (5000, 4000) heading east, wingman 300 m behind it; goal 3 km east; zone 1.5 km east
-    paper, rel = make_env(observation="paper"), make_env()  # relative: the default since session 7
+    paper, rel = make_env(observation="paper"), make_env(observation="relative")
     a, b = paper.reset(scenario=scenario()), rel.reset(scenario=scenario())
     np.testing.assert_array_equal(np.delete(a, [4, 5, 6, 7], axis=-1), np.delete(b, [4, 5, 6, 7], axis=-1))
     np.testing.assert_allclose(b[0, 0, 4:8], [3000 / 5000, 0.0, 1500 / 2000, 0.0], atol=1e-6)  # ahead, on the axis
@@ -72,7 +74,7 @@ def test_relative_tgo_observation_shows_the_wingman_the_leaders_speed_and_t_go_g
     np.testing.assert_allclose(obs[0, 1:, 10], 0.0, atol=1e-6)  # 150 m/s is mid-range for the leader
     np.testing.assert_allclose(obs[0, 1, 11], (20.0 - 22.0) / 10.0, atol=1e-6)
     assert obs[0, 2, 11] == -1.0  # clipped at tgo_cap = 10 s
-    np.testing.assert_array_equal(obs[..., :10], make_env(wingmen=2).reset(scenario=scenario(wingmen=scenario()["wingmen"] + [aside])))
+    np.testing.assert_array_equal(obs[..., :10], make_env(wingmen=2, observation="relative").reset(scenario=scenario(wingmen=scenario()["wingmen"] + [aside])))
     assert obs_fields("relative-tgo")[1][-2:] == ("leader_speed", "tgo_gap")
 
 

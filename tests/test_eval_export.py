@@ -14,6 +14,10 @@ from typer.testing import CliRunner
 
 from swarmctl.cli import app
 from swarmctl.policy import load_policy
+from swarmctl.config import Config
+from swarmctl.env.observations import obs_dim
+
+D = obs_dim(Config().env.observation)  # values per UAV observation with the defaults (12, "relative-tgo")
 
 SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32"]
 KEYS = {"wingmen", "obstacles", "episodes", "msr", "fkr", "fkr_leader_distance", "duration", "path_length",
@@ -125,19 +129,20 @@ def test_export_onnx_runs_in_onnxruntime(run_dir, tmp_path):
     ort = pytest.importorskip("onnxruntime")
     result = cli("export", "--run", str(run_dir), "--format", "onnx", "--out", str(tmp_path / "onnx"))
     assert result.exit_code == 0, result.output
-    obs = np.random.default_rng(42).uniform(-1.5, 1.5, (257, 10)).astype(np.float32)
+    obs = np.random.default_rng(42).uniform(-1.5, 1.5, (257, D)).astype(np.float32)
     ref = _reference_actions(run_dir, obs)
     for role in ("leader", "wingman"):
         sess = ort.InferenceSession(str(tmp_path / "onnx" / f"{role}.onnx"), providers=["CPUExecutionProvider"])
         (inp,), (outp,) = sess.get_inputs(), sess.get_outputs()
-        assert inp.name == "obs" and inp.shape[1] == 10 and outp.name == "action" and outp.shape[1] == 2
+        assert inp.name == "obs" and inp.shape[1] == D and outp.name == "action" and outp.shape[1] == 2
         got = sess.run(["action"], {"obs": obs})[0]
         assert got.shape == (257, 2) and np.all(np.abs(got) <= 1.0)
         np.testing.assert_allclose(got, ref[role], atol=1e-5)
     manifest = json.loads((tmp_path / "onnx" / "policy.json").read_text())
     assert manifest["files"] == {"leader": "leader.onnx", "wingman": "wingman.onnx"}
-    assert manifest["observation"]["leader"][-2:] == ["of", "win"]
-    assert manifest["observation"]["layout"] == "relative" and "goal_forward, goal_left" in manifest["observation"]["normalisation"]
+    assert manifest["observation"]["leader"][8:] == ["of", "win", "zero_10", "zero_11"]
+    assert manifest["observation"]["wingman"][10:] == ["leader_speed", "tgo_gap"]
+    assert manifest["observation"]["layout"] == "relative-tgo" and "goal_forward, goal_left" in manifest["observation"]["normalisation"]
     assert manifest["output"]["actor"] == "Polyak average, tau 0.001"
     assert manifest["action"]["scaling"]["wingman"]["acceleration_m_s2"] == 8.0
     assert len(manifest["config_sha256"]) == 64
@@ -147,7 +152,7 @@ def test_export_torchscript_and_safetensors_load_in_their_runtimes(run_dir, tmp_
     import torch
     from safetensors.numpy import load_file
 
-    obs = np.random.default_rng(1).uniform(-1, 1, (64, 10)).astype(np.float32)
+    obs = np.random.default_rng(1).uniform(-1, 1, (64, D)).astype(np.float32)
     ref = _reference_actions(run_dir, obs)
     assert cli("export", "--run", str(run_dir), "--format", "torchscript", "--out", str(tmp_path / "ts")).exit_code == 0
     assert cli("export", "--run", str(run_dir), "--format", "safetensors", "--out", str(tmp_path / "st")).exit_code == 0

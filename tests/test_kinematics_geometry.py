@@ -334,7 +334,7 @@ def test_swept_collision_wingman_jumps_over_obstacle():
     assert not res.done[0]
     assert not env.alive[0, 1] and env.alive[0, 0]
     assert res.terminated[0].tolist() == [False, True]
-    assert res.terms[0, 1, OBS] == -500.0
+    assert res.terms[0, 1, OBS] == -1500.0  # the wingman's P1 (deviation 35)
 
 
 @pytest.mark.parametrize("goal_y", [4000.0, 4300.0])
@@ -404,7 +404,7 @@ def test_wingman_destroyed_leaves_episode_and_spoils_success():
     assert env.alive[0].tolist() == [True, False]
     assert res.terminated[0].tolist() == [False, True]
     assert not res.done[0]
-    assert res.terms[0, 1, OBS] == -500.0
+    assert res.terms[0, 1, OBS] == -1500.0  # the wingman's P1 (deviation 35)
     wing_pos = env.pos[0, 1].copy()
     res = env.step(act((0.0, 0.0), (1.0, 1.0)))  # leader to (5300, 4000): arrives (300 m)
     np.testing.assert_array_equal(env.pos[0, 1], wing_pos)  # the lost wingman does not move

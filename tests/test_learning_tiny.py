@@ -19,7 +19,7 @@ from swarmctl.learner.replay import Replay
 from swarmctl.learner.sac import SacLearner
 
 OFF = [f"reward.{role}.weights.{t}=0" for role in ("leader", "wingman") for t in TERMS if t != "goal"]
-CFG = load_config(None, ["sac.hidden=[64, 64]", "env.max_steps=12", "reward.leader.weights.goal=0.1", "reward.wingman.weights.goal=0.1", *OFF])
+CFG = load_config(None, ["sac.hidden=[64, 64]", "env.observation=relative", "env.max_steps=12", "reward.leader.weights.goal=0.1", "reward.wingman.weights.goal=0.1", *OFF])
 SCENARIO = {
     "leader": {"x": 5000.0, "y": 2000.0, "heading": np.pi / 2 + 1.2, "speed": 150.0},
     "wingmen": [{"x": 5300.0, "y": 2000.0, "heading": np.pi / 2 - 1.2, "speed": 150.0}],

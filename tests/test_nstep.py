@@ -8,6 +8,7 @@ import pytest
 from swarmctl.actors.rollout import RandomPolicy, Rollout
 from swarmctl.config import Config
 from swarmctl.env import SwarmEnv
+from swarmctl.env.observations import obs_dim
 from swarmctl.learner.replay import Replay
 
 GAMMA = 0.9
@@ -78,7 +79,7 @@ def test_n_step_1_is_the_one_step_sample():
     env = SwarmEnv(cfg.env, cfg.reward, n_envs=2, seed=3, auto_reset=False)
     rollout, policy = Rollout(env), RandomPolicy(np.random.default_rng(0))
     rollout.reset()
-    rep = Replay(capacity=300, n_uavs=2)
+    rep = Replay(capacity=300, n_uavs=2, obs_dim=obs_dim(cfg.env.observation))
     for _ in range(200):
         rollout.restart_finished()
         rep.add(*rollout.step(policy).transitions)

@@ -34,7 +34,7 @@ def test_agents_and_spaces():
     for agent in env.agents:
         assert env.observation_space(agent).contains(obs[agent])
         assert env.action_space(agent).shape == (2,)
-    assert env.state().shape == (40,) and env.state_space.contains(env.state())
+    assert env.state().shape == (48,) and env.state_space.contains(env.state())  # 4 UAVs x 12 ("relative-tgo")
 
 
 def test_training_defaults_unless_overridden():
@@ -94,7 +94,7 @@ def test_destroyed_wingman_leaves_agents():
     env.reset(options={"scenario": placed})
     _, _, terms, truncs, infos = env.step({"leader": [0, 0], "wingman_1": [0, 0]})
     assert terms == {"leader": False, "wingman_1": True} and not any(truncs.values())
-    assert infos["wingman_1"]["alive"] is False and infos["wingman_1"]["reward_terms"]["obs"] == -500.0
+    assert infos["wingman_1"]["alive"] is False and infos["wingman_1"]["reward_terms"]["obs"] == -1500.0  # the wingman's P1 (deviation 35)
     assert env.agents == ["leader"]
     obs, _, _, _, _ = env.step({"leader": [0, 0]})
     assert set(obs) == {"leader"}

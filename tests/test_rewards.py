@@ -27,7 +27,8 @@ D1 = 400.0  # arrival threshold
 D2 = 500.0  # proximity threshold
 S1 = 200.0  # basic safety boundary threshold
 C1 = -50.0  # basic boundary penalty coefficient
-P1 = -500.0  # collision penalty
+P1 = -500.0  # collision penalty (Table 2)
+P1_ROLE = {0: P1, 1: -1500.0}  # the wingman's is -1500 by default (deviation 35, docs/model.md)
 C2 = {"leader": 10.0, "wingman": 5.0}
 C3 = {"leader": 300.0, "wingman": 400.0}
 C4 = {"leader": 0.1, "wingman": 1.0}
@@ -208,7 +209,7 @@ def test_obstacle_collision_is_P1(who):
     env = make_env()
     env.reset(scenario=scenario(leader, [wing], obstacles=[ob]))
     res = env.step(zeros(2))
-    assert term(res, who, "obs") == P1
+    assert term(res, who, "obs") == P1_ROLE[who]
     assert term(res, who, "time_penalty") == 0.0  # Eq. (11): no C5 once crashed
     assert not env.alive[0, who]
 
@@ -795,5 +796,5 @@ def test_leaving_the_plane_costs_p1_in_edge():
     )
     res = env.step(np.zeros((1, 2, 2)))
     assert not env.alive[0, 1] and res.terminated[0, 1]
-    assert res.terms[0, 1, TERMS.index("edge")] == -500.0
+    assert res.terms[0, 1, TERMS.index("edge")] == P1_ROLE[1]
     assert res.terms[0, 0, TERMS.index("edge")] == 0.0

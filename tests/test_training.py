@@ -18,6 +18,10 @@ from swarmctl.config import load_config
 from swarmctl.store.checkpoints import load_checkpoint
 from swarmctl.store.runfile import RunFile
 from swarmctl.training import Trainer, resolve_algo
+from swarmctl.config import Config
+from swarmctl.env.observations import obs_dim
+
+D = obs_dim(Config().env.observation)  # values per UAV observation with the defaults (12, "relative-tgo")
 
 SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32", "env.max_steps=60", "train.checkpoint_every=3"]
 WALL_CLOCK = {"wall_time"}  # the only columns allowed to differ between identical runs
@@ -68,7 +72,7 @@ def test_resume_continues_identically(tmp_path):
 def test_checkpoint_restores_identical_actions(tmp_path):
     trainer = Trainer.create(small_cfg(episodes=4), tmp_path / "r")
     trainer.run()
-    obs = np.random.default_rng(0).standard_normal((5, 3, 10)).astype(np.float32)
+    obs = np.random.default_rng(0).standard_normal((5, 3, D)).astype(np.float32)
     expected = trainer.learner.act(obs, deterministic=True)
     again = Trainer.resume(tmp_path / "r")
     np.testing.assert_array_equal(again.learner.act(obs, deterministic=True), expected)
@@ -81,7 +85,7 @@ def test_evaluation_flies_the_averaged_actor_and_resume_keeps_it(tmp_path):
     Trainer.create(small_cfg("masac-ca", 6, "sac.policy_avg_tau=0.05"), tmp_path / "straight").run()
     Trainer.create(small_cfg("masac-ca", 3, "sac.policy_avg_tau=0.05"), tmp_path / "split").run()
     Trainer.resume(tmp_path / "split", episodes=6).run()
-    obs = np.random.default_rng(0).standard_normal((5, 2, 10)).astype(np.float32)
+    obs = np.random.default_rng(0).standard_normal((5, 2, D)).astype(np.float32)
     straight, split = load_policy(tmp_path / "straight"), load_policy(tmp_path / "split")
     np.testing.assert_array_equal(split.act(obs), straight.act(obs))  # the average survives a resume
     trainer = Trainer.resume(tmp_path / "straight")

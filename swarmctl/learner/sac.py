@@ -1,7 +1,7 @@
 """MASAC-CA's learner: one SAC per role (leader, shared wingman), stacked and updated together.
 
 Section 4.2 and Algorithm 1 of the paper: per role twin Q critics Q0, Q1 on the global state
-and the role's own action (10 N + 2 inputs), a V critic and a target V on the global state,
+and the role's own action (D N + 2 inputs, D the observation width: 10 in the paper, 12 by default), a V critic and a target V on the global state,
 a tanh-squashed Gaussian actor on the role's 10-dim observation, automatic entropy tuning.
 Every role's networks live in one `StackedMLP`, so an update has no loop over agents.
 """
@@ -95,8 +95,8 @@ class SacLearner:
     # ------------------------------------------------------------------ update
 
     def _q(self, state: torch.Tensor, action: torch.Tensor, params=None) -> torch.Tensor:
-        """Q0 and Q1 of each role: state (R, B, 10N), action (R, B, 2) -> (R, 2, B)."""
-        x = torch.cat([state, action], dim=-1).repeat_interleave(2, dim=0)  # (2R, B, 10N + 2)
+        """Q0 and Q1 of each role: state (R, B, D N), action (R, B, 2) -> (R, 2, B)."""
+        x = torch.cat([state, action], dim=-1).repeat_interleave(2, dim=0)  # (2R, B, D N + 2)
         return self.qf(x, params).reshape(N_ROLES, 2, -1)
 
     def update(self, b: RoleBatch) -> SacStats:
