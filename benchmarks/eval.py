@@ -52,9 +52,9 @@ def loop(policy: LoadedPolicy, wingmen: int, obstacles: list[int], episodes: int
         env = parallel_env(wingmen=wingmen, config=policy.cfg, obstacles=m, dt=0.1)
         for e in range(episodes):
             obs, _ = env.reset(seed=10_000 * m + e)
+            names = env.possible_agents
+            blank = np.zeros(env.observation_space(names[0]).shape, np.float32)  # a gone UAV's row
             while env.agents:
-                names = env.possible_agents
-                blank = np.zeros(env.observation_space(names[0]).shape, np.float32)  # a gone UAV's row
                 stacked = np.stack([obs.get(a, blank) for a in names])[None]
                 act = policy.act(stacked)[0]
                 obs, *_ = env.step({a: act[i] for i, a in enumerate(names) if a in env.agents})

@@ -33,7 +33,7 @@ from swarmctl.config import TERMS
 from swarmctl.env import OUTCOMES
 from swarmctl.env.core import SwarmEnv
 from swarmctl.env.geometry import wrap_angle
-from swarmctl.env.observations import GOAL_SCALE, REL_SCALE, body_frame
+from swarmctl.env.observations import BODY_FRAME, GOAL_SCALE, PLUS_LAYOUTS, REL_SCALE, body_frame
 from swarmctl.evaluation import evaluate
 from swarmctl.policy import load_policy
 from swarmctl.training import torch_threads
@@ -45,9 +45,9 @@ AVOID = 700.0  # m, zone-centre distance below which turns bend away from the zo
 
 def heuristic_wingmen(obs: np.ndarray, slot: np.ndarray, cfg, dt: float, switch: float) -> np.ndarray:
     """Actions (n, K, 2) in [-1, 1] for the wingmen's observations obs (n, K, D), in the
-    "paper", "relative" or "relative-tgo" layout (`cfg.observation`; the goal and zone are
-    turned back into plane coordinates from the wingman's own position and heading; the
-    first 10 columns are used, "relative-tgo"'s two extra ones are not).
+    "paper" or a body-frame layout (`cfg.observation`; the goal and zone are turned back into
+    plane coordinates from the wingman's own position and heading; only the first 10
+    columns are used).
 
     slot (K, 2) m: each wingman's slot offset from the leader; cfg: EnvConfig (plane size,
     wingman kinematics); dt s; switch m: leader-to-goal distance at which wingmen head for the goal.
@@ -56,7 +56,7 @@ def heuristic_wingmen(obs: np.ndarray, slot: np.ndarray, cfg, dt: float, switch:
     x, y = (obs[..., 0] + 1) * w / 2, (obs[..., 1] + 1) * h / 2
     psi = obs[..., 2] * np.pi
     v = wm.speed_min + (obs[..., 3] + 1) * (wm.speed_max - wm.speed_min) / 2
-    if cfg.observation in ("relative", "relative-tgo"):  # (forward, left) back to the plane: the inverse rotation
+    if cfg.observation in BODY_FRAME:  # (forward, left) back to the plane: the inverse rotation
         gx, gy = np.moveaxis(body_frame(obs[..., 4:6] * GOAL_SCALE, -psi), -1, 0) + np.stack([x, y])
         ox, oy = np.moveaxis(body_frame(obs[..., 6:8] * REL_SCALE, -psi), -1, 0) + np.stack([x, y])
     else:
@@ -102,8 +102,8 @@ def main() -> None:
     args = ap.parse_args()
     torch_threads()
     pol = load_policy(args.run)
-    if pol.learner is None or pol.cfg.env.observation not in ("paper", "relative", "relative-tgo"):
-        raise SystemExit("needs a SAC/MADDPG run with the paper's, the relative or the relative-tgo observation")
+    if pol.learner is None or pol.cfg.env.observation in PLUS_LAYOUTS:
+        raise SystemExit("needs a SAC/MADDPG run without masac-ca+'s 16-value observation")
     env_cfg = replace(pol.cfg.env, dt=args.dt)
     slot = SwarmEnv(env_cfg, pol.cfg.reward, n_envs=1, seed=0).slot_offset  # (K, 2), a constant of the formation
 

@@ -8,6 +8,9 @@ from dataclasses import replace
 
 from swarmctl.config import Config
 from swarmctl.env import SwarmEnv
+from swarmctl.env.observations import obs_dim
+
+D = obs_dim(Config().env.observation)  # values per UAV observation with the defaults (12, "relative-tgo")
 
 LINE = {
     "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},

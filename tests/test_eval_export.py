@@ -14,10 +14,7 @@ from typer.testing import CliRunner
 
 from swarmctl.cli import app
 from swarmctl.policy import load_policy
-from swarmctl.config import Config
-from swarmctl.env.observations import obs_dim
-
-D = obs_dim(Config().env.observation)  # values per UAV observation with the defaults (12, "relative-tgo")
+from tests.helpers import D
 
 SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32"]
 KEYS = {"wingmen", "obstacles", "episodes", "msr", "fkr", "fkr_leader_distance", "duration", "path_length",

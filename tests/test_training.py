@@ -18,10 +18,7 @@ from swarmctl.config import load_config
 from swarmctl.store.checkpoints import load_checkpoint
 from swarmctl.store.runfile import RunFile
 from swarmctl.training import Trainer, resolve_algo
-from swarmctl.config import Config
-from swarmctl.env.observations import obs_dim
-
-D = obs_dim(Config().env.observation)  # values per UAV observation with the defaults (12, "relative-tgo")
+from tests.helpers import D
 
 SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32", "env.max_steps=60", "train.checkpoint_every=3"]
 WALL_CLOCK = {"wall_time"}  # the only columns allowed to differ between identical runs

@@ -21,8 +21,8 @@ N_ROLES = 2
 class RoleBatch(NamedTuple):
     """Per-role tensors, R = 2 roles, B rows, N UAVs; float32.
 
-    state, next_state (R, B, D N) global states (D values per UAV: 10 "paper", 12 the default) (ego order for wingmen); obs, next_obs
-    (R, B, 10) the role's own observations; action (R, B, 2) own actions; all_action (R, B, 2 N)
+    state, next_state (R, B, D N) global states, D values per UAV observation (ego order for
+    wingmen); obs, next_obs (R, B, D) the role's own observations; action (R, B, 2) own actions; all_action (R, B, 2 N)
     every UAV's action in the same order as the state; reward (R, B); done (R, B) 1 where the
     episode ended for that UAV (not by the time limit); weight (R, B) 1 for valid rows, else 0;
     discount (R, B) what multiplies V_target(next_state), gamma^m for m-step targets

@@ -1,6 +1,6 @@
 """MADDPG baseline (Lowe et al. 2017) for the two roles, stacked like the SAC learner.
 
-Deterministic tanh actors on each role's 10-dim observation; centralised critics on the
+Deterministic tanh actors on each role's D-dim observation; centralised critics on the
 global state and every UAV's action (D N + 2 N inputs, D the observation width, ego order for the wingman role);
 target actors and critics with soft updates. Exploration is Gaussian noise on the actions.
 """

@@ -2,7 +2,7 @@
 
 Section 4.2 and Algorithm 1 of the paper: per role twin Q critics Q0, Q1 on the global state
 and the role's own action (D N + 2 inputs, D the observation width: 10 in the paper, 12 by default), a V critic and a target V on the global state,
-a tanh-squashed Gaussian actor on the role's 10-dim observation, automatic entropy tuning.
+a tanh-squashed Gaussian actor on the role's D-dim observation, automatic entropy tuning.
 Every role's networks live in one `StackedMLP`, so an update has no loop over agents.
 """
 
