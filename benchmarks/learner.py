@@ -13,10 +13,11 @@ For a swarm of 1 leader + 1 wingman (n_uavs=2) and 1 leader + 4 wingmen (n_uavs=
   `sac.n_step = 3`; `replay.sample` when it is 1), on a `Replay(capacity=20000)` filled with a
   few thousand random transitions first, chained as consecutive steps. The update-only rate (batches built
   before the timed loop, a ring of them reused) is reported beside it.
-* a naive per-agent PyTorch baseline, the way most MASAC implementations are written: every
+* a naive per-agent PyTorch baseline (`benchmarks/naive_sac.py`), the way most MASAC
+  implementations are written: every
   agent (the leader and EACH wingman, so 2 agents at 1+1 and 5 at 1+4) has its own
-  `nn.Linear` networks (actor 10-256-256-4 with a tanh-squashed Gaussian head, twin Q
-  (10N+2)-256-256-1, V 10N-256-256-1 and a target V) and its own `torch.optim.Adam` per
+  `nn.Linear` networks (actor D-256-256-4 with a tanh-squashed Gaussian head, twin Q
+  (D N+2)-256-256-1, V D N-256-256-1 and a target V) and its own `torch.optim.Adam` per
   network (and for its log alpha), and the agents are updated one after another in a Python
   loop with the same losses as `SacLearner.update` (Eq. 17-20: Q vs r + gamma V_target(s'),
   V vs min_i Q_i(s, a~pi) - alpha log pi, actor alpha log pi - Q0(s, a~pi) with the critics
@@ -24,8 +25,13 @@ For a swarm of 1 leader + 1 wingman (n_uavs=2) and 1 leader + 4 wingmen (n_uavs=
   agent once; its timed loop also samples the replay once (one-step, as those implementations
   do; the n-step chains cost the real learner about 0.2 ms more) and builds every agent's tensors.
 
+Observations are the default config's (`env.observation`, D = 12 values per UAV; the paper's
+10 give a few % more updates/s). The matrix-product floor (`benchmarks/matmul_floor.py`): one
+real update is profiled, and its matrix products alone (same shapes, contiguous random
+operands, same threads) are timed, interleaved with the rest; no update can beat them.
+
 Each timing is a time-boxed run (`--budget` s, at least one update) repeated `--repeats`
-times after a warm-up, the four variants of a swarm size interleaved so drift on a noisy
+times after a warm-up, the variants of a swarm size interleaved so drift on a noisy
 machine hits all alike; the reported rate is the MEDIAN over repeats. Garbage collection is
 paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op threads
 (default: the usable cores, `len(os.sched_getaffinity(0))`).
@@ -37,7 +43,11 @@ paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op
   `sac.critic_norm = false` (the paper's critics, like the naive loop's; the default
   layer-normalises them, session 8), at 1+1;
 * update_only_per_s, naive_update_only_per_s: the same without sampling; per swarm size the
-  results also give sampling_ms_per_update (the n-step sample + role_batch timed alone).
+  results also give sampling_ms_per_update (the n-step sample + role_batch timed alone);
+* gflop_per_update: the matrix products of one joint update at 1+1 (about 0.6 GFLOP);
+  matmul_floor_updates_per_s: those products alone per second (the ceiling of
+  joint_updates_per_s on this CPU), matmul_gflop_per_s the rate they reach, and
+  matmul_share = joint update-only time spent in products at the floor's speed.
 
 torch's OpenMP threads spin while waiting for each other, so on a machine whose cores are
 busy with other jobs more threads can be many times SLOWER; `machine.load_avg_1min` (taken
@@ -48,24 +58,22 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import copy
 import gc
 import json
-import math
 import sys
 import time
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable
 
 import numpy as np
 import torch
-from torch import nn
 
 from common import machine_info as base_machine_info, rounded, summarize, usable_cpus  # benchmarks/common.py
-from swarmctl.config import SacConfig
-from swarmctl.env.observations import OBS_DIM
+from matmul_floor import gflop, products_step, update_products  # benchmarks/matmul_floor.py
+from naive_sac import Naive  # benchmarks/naive_sac.py
+from swarmctl.config import EnvConfig, SacConfig
+from swarmctl.env.observations import obs_dim
 from swarmctl.learner.batch import sample_batch
-from swarmctl.learner.nets import actor_head, squashed_gaussian
-from swarmctl.learner.replay import Replay, ReplaySample
+from swarmctl.learner.replay import Replay
 from swarmctl.learner.sac import ACT_DIM, SacLearner
 
 WINGMEN = (1, 4)
@@ -75,6 +83,7 @@ REPLAY_FILL = 4096  # random transitions added before timing
 PREBUILT_BATCHES = 32  # ring of ready batches for the update-only runs
 UPDATES_TARGET = 250.0  # joint updates/s at 1 leader + 1 wingman
 SPEEDUP_TARGET = 3.0  # over the naive per-agent baseline, same setting
+OBS = obs_dim(EnvConfig().observation)  # values per UAV observation in the default config
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -82,8 +91,8 @@ SPEEDUP_TARGET = 3.0  # over the naive per-agent baseline, same setting
 
 def fill_replay(n_uavs: int, rng: np.random.Generator, n: int = REPLAY_FILL) -> Replay:
     """A Replay holding n random transitions (some terminated, truncated or invalid rows)."""
-    replay = Replay(capacity=REPLAY_CAPACITY, n_uavs=n_uavs)
-    obs = rng.uniform(-1.0, 1.0, (n, n_uavs, OBS_DIM)).astype(np.float32)
+    replay = Replay(capacity=REPLAY_CAPACITY, n_uavs=n_uavs, obs_dim=OBS)
+    obs = rng.uniform(-1.0, 1.0, (n, n_uavs, OBS)).astype(np.float32)
     next_obs = np.clip(obs + rng.normal(0.0, 0.05, obs.shape), -1.0, 1.0).astype(np.float32)
     action = rng.uniform(-1.0, 1.0, (n, n_uavs, ACT_DIM)).astype(np.float32)
     reward = rng.normal(0.0, 1.0, (n, n_uavs)).astype(np.float32)
@@ -138,7 +147,7 @@ class Joint:
 
     def __init__(self, n_uavs: int, seed: int, bf16: bool = False, critic_norm: bool = SacConfig().critic_norm):
         cfg = dataclasses.replace(SacConfig(), bf16=bf16, critic_norm=critic_norm)
-        self.learner = SacLearner(n_uavs=n_uavs, cfg=cfg, seed=seed)
+        self.learner = SacLearner(n_uavs=n_uavs, cfg=cfg, seed=seed, obs_dim=OBS)
         self.replay = fill_replay(n_uavs, np.random.default_rng(seed + 1))
         self.rng = np.random.default_rng(seed + 2)
         self.ring = [self._batch() for _ in range(PREBUILT_BATCHES)]
@@ -163,170 +172,15 @@ class Joint:
         return n_params((lr.actor, lr.qf, lr.vf)) + lr.log_alpha.numel()
 
 
-# ----------------------------------------------------------------------------- naive baseline
-
-
-def mlp(sizes: tuple[int, ...], init_std: float, gen: torch.Generator) -> nn.Sequential:
-    """nn.Linear + ReLU MLP, weights ~ N(0, init_std) and biases 0 as the learner's (Table 1)."""
-    layers: list[nn.Module] = []
-    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
-        lin = nn.Linear(fan_in, fan_out)
-        with torch.no_grad():
-            lin.weight.normal_(0.0, init_std, generator=gen)
-            lin.bias.zero_()
-        layers.append(lin)
-        if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
-
-
-class AgentBatch(NamedTuple):
-    """One agent's tensors: state, next_state (B, 10N); obs (B, 10); action (B, 2); reward,
-    done, weight (B,)."""
-
-    state: torch.Tensor
-    obs: torch.Tensor
-    action: torch.Tensor
-    reward: torch.Tensor
-    next_state: torch.Tensor
-    done: torch.Tensor
-    weight: torch.Tensor
-
-
-def agent_batches(sample: ReplaySample) -> list[AgentBatch]:
-    """Every agent's view of one replay sample (global state shared, own obs/action/reward)."""
-    bsz = sample.reward.shape[0]
-    state = torch.from_numpy(sample.obs.reshape(bsz, -1))
-    next_state = torch.from_numpy(sample.next_obs.reshape(bsz, -1))
-    done = sample.terminated.astype(np.float32)
-    weight = sample.valid.astype(np.float32)
-    return [
-        AgentBatch(
-            state=state,
-            obs=torch.from_numpy(np.ascontiguousarray(sample.obs[:, i])),
-            action=torch.from_numpy(np.ascontiguousarray(sample.action[:, i])),
-            reward=torch.from_numpy(np.ascontiguousarray(sample.reward[:, i])),
-            next_state=next_state,
-            done=torch.from_numpy(np.ascontiguousarray(done[:, i])),
-            weight=torch.from_numpy(np.ascontiguousarray(weight[:, i])),
-        )
-        for i in range(sample.reward.shape[1])
-    ]
-
-
-def masked_mean(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    return (x * w).sum() / w.sum().clamp_min(1.0)
-
-
-class NaiveAgent:
-    """One agent's SAC: its own nn.Module networks and one Adam per network."""
-
-    def __init__(self, n_uavs: int, cfg: SacConfig, gen: torch.Generator):
-        self.cfg, self.gen = cfg, gen
-        hidden, state_dim = tuple(cfg.hidden), OBS_DIM * n_uavs
-        self.actor = mlp((OBS_DIM, *hidden, 2 * ACT_DIM), cfg.init_std, gen)
-        self.q0 = mlp((state_dim + ACT_DIM, *hidden, 1), cfg.init_std, gen)
-        self.q1 = mlp((state_dim + ACT_DIM, *hidden, 1), cfg.init_std, gen)
-        self.v = mlp((state_dim, *hidden, 1), cfg.init_std, gen)
-        self.v_target = copy.deepcopy(self.v).requires_grad_(False)
-        self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), requires_grad=True)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.q0_opt = torch.optim.Adam(self.q0.parameters(), lr=cfg.critic_lr)
-        self.q1_opt = torch.optim.Adam(self.q1.parameters(), lr=cfg.critic_lr)
-        self.v_opt = torch.optim.Adam(self.v.parameters(), lr=cfg.critic_lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
-        self.q_params = list(self.q0.parameters()) + list(self.q1.parameters())
-
-    def update(self, b: AgentBatch) -> torch.Tensor:
-        cfg, w = self.cfg, b.weight
-        alpha = self.log_alpha.exp().detach()
-
-        # Eq. (17): both twins against r + gamma V_target(s')
-        with torch.no_grad():
-            u_q = b.reward + cfg.gamma * (1.0 - b.done) * self.v_target(b.next_state).squeeze(-1)
-        sa = torch.cat([b.state, b.action], dim=-1)
-        q0 = self.q0(sa).squeeze(-1)
-        q1 = self.q1(sa).squeeze(-1)
-        qf_loss = masked_mean((q0 - u_q) ** 2, w) + masked_mean((q1 - u_q) ** 2, w)
-        self.q0_opt.zero_grad(set_to_none=True)
-        self.q1_opt.zero_grad(set_to_none=True)
-        qf_loss.backward()
-        self.q0_opt.step()
-        self.q1_opt.step()
-
-        # a ~ pi(.|s), reparameterised; critics frozen for the actor's loss
-        mean, log_std = actor_head(self.actor(b.obs))
-        noise = torch.randn(mean.shape, generator=self.gen)
-        pi_action, log_pi = squashed_gaussian(mean, log_std, noise)
-        for p in self.q_params:
-            p.requires_grad_(False)
-        sa_pi = torch.cat([b.state, pi_action], dim=-1)
-        q0_pi = self.q0(sa_pi).squeeze(-1)
-        q1_pi = self.q1(sa_pi).squeeze(-1)
-        for p in self.q_params:
-            p.requires_grad_(True)
-
-        # Eq. (18): V against min_i Q_i(s, a) - alpha log pi
-        u_v = (torch.min(q0_pi, q1_pi) - alpha * log_pi).detach()
-        vf_loss = masked_mean((self.v(b.state).squeeze(-1) - u_v) ** 2, w)
-        self.v_opt.zero_grad(set_to_none=True)
-        vf_loss.backward()
-        self.v_opt.step()
-
-        # Eq. (20): actor
-        actor_loss = masked_mean(alpha * log_pi - q0_pi, w)
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_opt.step()
-
-        # automatic entropy tuning
-        alpha_loss = masked_mean(-self.log_alpha * (log_pi.detach() + cfg.target_entropy), w)
-        self.alpha_opt.zero_grad(set_to_none=True)
-        alpha_loss.backward()
-        self.alpha_opt.step()
-
-        # Eq. (19): soft update of the target V
-        with torch.no_grad():
-            for target, source in zip(self.v_target.parameters(), self.v.parameters()):
-                target.lerp_(source, cfg.tau)
-            return torch.stack(
-                [qf_loss, vf_loss, actor_loss, alpha_loss, self.log_alpha.exp(), -masked_mean(log_pi, w), masked_mean(q0, w)]
-            )
-
-
-class Naive:
-    """n_uavs NaiveAgents updated one after another; `full` also samples and builds their tensors."""
-
-    def __init__(self, n_uavs: int, seed: int):
-        cfg = SacConfig()
-        self.gen = torch.Generator().manual_seed(seed)
-        self.agents = [NaiveAgent(n_uavs, cfg, self.gen) for _ in range(n_uavs)]
-        self.replay = fill_replay(n_uavs, np.random.default_rng(seed + 1))
-        self.rng = np.random.default_rng(seed + 2)
-        self.ring = [agent_batches(self.replay.sample(BATCH_SIZE, self.rng)) for _ in range(PREBUILT_BATCHES)]
-        self.k = 0
-
-    def _update(self, batches: list[AgentBatch]) -> np.ndarray:
-        return torch.stack([agent.update(b) for agent, b in zip(self.agents, batches)]).numpy()
-
-    def full(self) -> None:
-        self._update(agent_batches(self.replay.sample(BATCH_SIZE, self.rng)))
-
-    def update_only(self) -> None:
-        self._update(self.ring[self.k])
-        self.k = (self.k + 1) % len(self.ring)
-
-    def parameters(self) -> int:
-        return sum(n_params((a.actor, a.q0, a.q1, a.v)) + 1 for a in self.agents)
-
-
 # ----------------------------------------------------------------------------- measurement
 
 
 def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int) -> dict[str, Any]:
     n_uavs = wingmen + 1
-    joint, naive, joint_bf16 = Joint(n_uavs, seed), Naive(n_uavs, seed), Joint(n_uavs, seed, bf16=True)
+    joint, joint_bf16 = Joint(n_uavs, seed), Joint(n_uavs, seed, bf16=True)
+    naive = Naive(replay=fill_replay(n_uavs, np.random.default_rng(seed + 1)), seed=seed, batch_size=BATCH_SIZE, prebuilt=PREBUILT_BATCHES)
     joint_plain = Joint(n_uavs, seed, critic_norm=False)
+    products = update_products(joint.update_only)
     variants = {
         "joint": joint.full,
         "joint_bf16": joint_bf16.full,  # sac.bf16 = true: bfloat16 matmuls
@@ -334,6 +188,7 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
         "joint_update_only": joint.update_only,
         "naive": naive.full,
         "naive_update_only": naive.update_only,
+        "matmul_floor": products_step(products, seed),  # the update's matrix products alone
     }
     for step in variants.values():  # warm-up: allocator, optimiser state, thread pool
         time_boxed(step)(warmup)
@@ -368,6 +223,11 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
     nv, nu = out["naive"]["updates_per_s"], out["naive_update_only"]["updates_per_s"]
     out["speedup_vs_naive"] = j / nv
     out["speedup_vs_naive_update_only"] = ju / nu
+    floor = out["matmul_floor"]["updates_per_s"]
+    out["gflop_per_update"] = gflop(products)
+    out["matmul_products"] = len(products)
+    out["matmul_gflop_per_s"] = gflop(products) * floor
+    out["matmul_share"] = ju / floor  # share of an update's time its products take at the floor's speed
     return out
 
 
@@ -404,6 +264,12 @@ def print_table(report: dict[str, Any]) -> None:
             f"{100 * r['joint']['iqr_rel']:.1f}%",
         )
     console.print(table)
+    for r in report["results"]:
+        console.print(
+            f"1+{r['wingmen']}: {r['matmul_products']} matrix products, {r['gflop_per_update']:.2f} GFLOP per joint update; "
+            f"alone they run {r['matmul_floor']['updates_per_s']:,.1f} times/s ({r['matmul_gflop_per_s']:.0f} GFLOP/s), "
+            f"{100 * r['matmul_share']:.0f} % of an update's time"
+        )
 
     def verdict(ok: bool) -> str:
         return "[green]MET[/green]" if ok else "[red]NOT MET[/red]"
@@ -463,6 +329,11 @@ def main(argv: list[str] | None = None) -> int:
         "naive_updates_per_s_4_wingmen": r4["naive"]["updates_per_s"],
         "naive_update_only_per_s_4_wingmen": r4["naive_update_only"]["updates_per_s"],
         "speedup_vs_naive_4_wingmen": r4["speedup_vs_naive"],
+        "gflop_per_update": r1["gflop_per_update"],
+        "matmul_floor_updates_per_s": r1["matmul_floor"]["updates_per_s"],
+        "matmul_gflop_per_s": r1["matmul_gflop_per_s"],
+        "matmul_share": r1["matmul_share"],
+        "observation_dim": OBS,
         "meets_updates_target": bool(r1["joint"]["updates_per_s"] >= UPDATES_TARGET),
         "meets_speedup_target": bool(r1["speedup_vs_naive"] >= SPEEDUP_TARGET),
         "meets_speedup_target_4_wingmen": bool(r4["speedup_vs_naive"] >= SPEEDUP_TARGET),

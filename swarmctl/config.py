@@ -36,8 +36,9 @@ SCENARIOS = ("paper", "random")
 ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
-OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo")
-# the paper's 10 | masac-ca+'s 16 on it | 10 with goal and zone in the body frame | 16 on that | 12: that and the leader's speed and t_go gap
+OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2")
+# the paper's 10 | masac-ca+'s 16 on it | 10 with goal and zone in the body frame | 16 on that | 12: that and the leader's speed
+# and t_go gap | 14: that and the second-nearest zone
 
 
 def _check(ok: bool, key: str, message: str) -> None:

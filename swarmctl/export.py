@@ -123,7 +123,10 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
                           "leader_speed as speed; leader_heading_rel: leader heading minus own, wrapped, / pi"},
         "relative-tgo": {"leader_speed, tgo_gap": "wingmen: the leader's speed as speed; (t_go,leader - t_go,self) "
                          f"clipped to +-{cfg.reward.tgo_cap:g} s, / {cfg.reward.tgo_cap:g} (Eq. 16); zeros for the leader"},
-    }.get(env.observation, {})
+    }
+    extra["relative-tgo2"] = extra["relative-tgo"] | {"obstacle2_forward, obstacle2_left": "second-nearest zone centre, "
+                                                     f"body frame / {REL_SCALE:g} m (the nearest when only one zone is in play)"}
+    extra = extra.get(env.observation, {})
 
     def speed(limits) -> dict:
         return {"v_min_m_s": limits.speed_min, "v_max_m_s": limits.speed_max}

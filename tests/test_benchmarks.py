@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.helpers import D
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -34,7 +36,7 @@ def test_learner_benchmark_quick_prints_json_contract():
     rates = (
         "joint_updates_per_s", "update_only_per_s", "naive_updates_per_s", "speedup_vs_naive",
         "joint_updates_per_s_4_wingmen", "update_only_per_s_4_wingmen", "naive_updates_per_s_4_wingmen",
-        "speedup_vs_naive_4_wingmen",
+        "speedup_vs_naive_4_wingmen", "matmul_floor_updates_per_s", "matmul_gflop_per_s",
     )
     for key in rates:
         assert isinstance(out[key], (int, float)) and out[key] > 0, key
@@ -43,6 +45,10 @@ def test_learner_benchmark_quick_prints_json_contract():
     assert out["torch_threads"] >= 1 and out["batch_size"] == 128 and out["repeats"] == 2
     assert out["statistic"] == "median" and out["quick"] is True and "machine" in out
     assert [(r["wingmen"], r["naive_agents"]) for r in out["results"]] == [(1, 2), (4, 5)]
+    # the products of one joint update at 1 + 1, counted from the profile: Q0/Q1, V, target V
+    # and actor forward (5 stacks x 3 layers) and their backward passes; about 0.6 GFLOP
+    assert out["results"][0]["matmul_products"] >= 15 and 0.4 < out["gflop_per_update"] < 0.9
+    assert out["observation_dim"] == D
 
 
 def test_distributed_benchmark_quick_prints_json_contract():

@@ -25,7 +25,7 @@ def rollout(env, steps, seed=1):
 
 
 def test_shapes_and_dtypes():
-    for observation, d in (("relative-tgo", 12), ("relative", 10), ("paper", 10), ("relative-plus", 16)):
+    for observation, d in (("relative-tgo", 12), ("relative", 10), ("paper", 10), ("relative-plus", 16), ("relative-tgo2", 14)):
         env = make_env(n_envs=5, wingmen=3, obstacles=4, observation=observation)
         obs = env.reset()
         assert obs.shape == (5, 4, d) and obs.dtype == np.float32
@@ -76,6 +76,27 @@ def test_relative_tgo_observation_shows_the_wingman_the_leaders_speed_and_t_go_g
     assert obs[0, 2, 11] == -1.0  # clipped at tgo_cap = 10 s
     np.testing.assert_array_equal(obs[..., :10], make_env(wingmen=2, observation="relative").reset(scenario=scenario(wingmen=scenario()["wingmen"] + [aside])))
     assert obs_fields("relative-tgo")[1][-2:] == ("leader_speed", "tgo_gap")
+
+
+def test_relative_tgo2_observation_shows_the_second_nearest_zone():
+    # leader at (5000, 4000) heading east; zones 1.5 km ahead (nearest) and 2.5 km to its left
+    two = [{"x": 6500.0, "y": 4000.0, "radius": 200.0}, {"x": 5000.0, "y": 6500.0, "radius": 200.0}]
+    env = make_env(observation="relative-tgo2", obstacles=2)
+    obs = env.reset(scenario=scenario(obstacles=two))
+    assert obs.shape == (1, 2, 14) and obs_fields("relative-tgo2")[0][-2:] == ("obstacle2_forward", "obstacle2_left")
+    np.testing.assert_allclose(obs[0, 0, 6:8], [1500 / 2000, 0.0], atol=1e-6)
+    np.testing.assert_allclose(obs[0, 0, 12:14], [0.0, 2500 / 2000], atol=1e-6)
+    np.testing.assert_array_equal(obs[..., :12], make_env(observation="relative-tgo", obstacles=2).reset(scenario=scenario(obstacles=two)))
+    # one zone in play: the second columns repeat the nearest, for every UAV
+    one = make_env(observation="relative-tgo2").reset(scenario=scenario())
+    np.testing.assert_array_equal(one[..., 12:14], one[..., 6:8])
+    # varying counts (1..5 zones, the unused ones parked far away): a parked zone is never the second
+    env = make_env(n_envs=64, observation="relative-tgo2", obstacles=1, obstacles_max=5, scenario="random")
+    obs = env.reset()
+    single = (env.obst_pos[:, 1:, 0] < -1e8).all(axis=1)
+    assert single.any() and (~single).any()
+    np.testing.assert_array_equal(obs[single][..., 12:14], obs[single][..., 6:8])
+    assert (np.abs(obs[..., 12:14]) <= OBS_BOUND).all() and not np.array_equal(obs[~single][..., 12:14], obs[~single][..., 6:8])
 
 
 def test_same_seed_same_rollout_different_seed_differs():

@@ -20,6 +20,12 @@ Eq. (16), (t_go,leader - t_go,self) clipped to +-tgo_cap and divided by it: what
 wingman's dtgo reward compares, which the paper's wingman cannot see (> 0: the leader needs
 longer, slow down or wait).
 
+"relative-tgo2" (not in the paper): "relative-tgo" and two more values for every UAV: the
+centre of the zone with the second-nearest rim in the body frame (forward, left) /
+REL_SCALE, the nearest zone again when only one is in play (so one zone reads as "no other
+zone", never as a zone at the UAV's position): with several zones the policy sees the next
+one before the nearest switches to it.
+
 "relative" (not in the paper; same 10 columns) replaces the goal's and the nearest zone's
 plane coordinates (columns 4-7) by their offsets from the UAV in its body frame
 (forward, left), the goal's divided by GOAL_SCALE = 5 km, the zone centre's by REL_SCALE:
@@ -39,6 +45,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from swarmctl.env.geometry import norm2, time_to_go, wrap_angle
+from swarmctl.env.scenarios import PARKED
 
 if TYPE_CHECKING:
     from swarmctl.env.core import SwarmEnv
@@ -46,6 +53,7 @@ if TYPE_CHECKING:
 OBS_DIM = 10
 PLUS_DIM = 16
 TGO_DIM = 12
+TGO2_DIM = 14
 OBS_BOUND = 1.5
 REL_SCALE = 2000.0  # m: relative vectors of the "plus" observation are divided by this
 GOAL_SCALE = 5000.0  # m: the "relative" observation's goal offset is divided by this
@@ -56,8 +64,9 @@ WINGMAN_PLUS = ("slot_dx", "slot_dy", "nearest_dx", "nearest_dy", "leader_speed"
 WINGMAN_RELATIVE_PLUS = ("slot_forward", "slot_left", "nearest_forward", "nearest_left", "leader_speed", "leader_heading_rel")
 LEADER_TGO = ("zero_10", "zero_11")
 WINGMAN_TGO = ("leader_speed", "tgo_gap")
+SECOND_ZONE = ("obstacle2_forward", "obstacle2_left")  # "relative-tgo2": columns 12, 13 of every UAV
 RELATIVE = ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")  # replace columns 4-7
-BODY_FRAME = ("relative", "relative-plus", "relative-tgo")  # layouts with the goal and zone in the body frame
+BODY_FRAME = ("relative", "relative-plus", "relative-tgo", "relative-tgo2")  # layouts with the goal and zone in the body frame
 PLUS_LAYOUTS = ("plus", "relative-plus")  # masac-ca+'s 16-value layouts
 
 
@@ -68,8 +77,9 @@ def plus_layout(observation: str) -> str:
 
 
 def obs_dim(observation: str) -> int:
-    """Values per UAV observation: 10 for "paper" and "relative", 12 for "relative-tgo", 16 for the plus layouts."""
-    return {"relative-tgo": TGO_DIM, "plus": PLUS_DIM, "relative-plus": PLUS_DIM}.get(observation, OBS_DIM)
+    """Values per UAV observation: 10 for "paper" and "relative", 12 for "relative-tgo", 14 for
+    "relative-tgo2", 16 for the plus layouts."""
+    return {"relative-tgo": TGO_DIM, "relative-tgo2": TGO2_DIM, "plus": PLUS_DIM, "relative-plus": PLUS_DIM}.get(observation, OBS_DIM)
 
 
 def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -84,6 +94,9 @@ def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     if observation == "relative-tgo":
         leader, wingman = obs_fields("relative")
         return leader + LEADER_TGO, wingman + WINGMAN_TGO
+    if observation == "relative-tgo2":
+        leader, wingman = obs_fields("relative-tgo")
+        return leader + SECOND_ZONE, wingman + SECOND_ZONE
     return LEADER_FIELDS, WINGMAN_FIELDS
 
 
@@ -143,8 +156,10 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out[:, 1:, 9] = out[:, :1, 1]
     if cfg.observation in PLUS_LAYOUTS:
         _observe_plus(env, rows, out, body=cfg.observation == "relative-plus")
-    if cfg.observation == "relative-tgo":
+    if cfg.observation in ("relative-tgo", "relative-tgo2"):
         _observe_tgo(env, rows, out)
+    if cfg.observation == "relative-tgo2":
+        _observe_second_zone(env, rows, obst_dist, idx, out)
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
 
@@ -167,6 +182,24 @@ def _observe_tgo(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     out[:, 0, 10:12] = 0.0
     out[:, 1:, 10] = out[:, :1, 3]
     out[:, 1:, 11] = np.clip(tgo[:, :1] - tgo[:, 1:], -rc.tgo_cap, rc.tgo_cap) / rc.tgo_cap
+
+
+def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: np.ndarray, out: np.ndarray) -> None:
+    """Fill columns 12, 13 of `out` (k, N, 14) with the body-frame centre / REL_SCALE of the zone
+    with the second-nearest rim (the nearest, column 6-7's, when no other zone is in play).
+
+    obst_dist (k, N, M) UAV-to-zone centre distances in m; nearest (k, N) the nearest zone's index.
+    """
+    obst_pos, radius = env.obst_pos[rows], env.obst_radius[rows]
+    if obst_pos.shape[1] == 0:
+        out[..., 12:14] = 0.0
+        return
+    rim = np.where((obst_pos[..., 0] > PARKED / 2)[:, None, :], obst_dist - radius[:, None, :], np.inf)  # (k, N, M)
+    np.put_along_axis(rim, nearest[..., None], np.inf, axis=-1)
+    second = np.argmin(rim, axis=-1)  # (k, N)
+    second = np.where(np.isfinite(np.take_along_axis(rim, second[..., None], axis=-1)[..., 0]), second, nearest)
+    centre = np.take_along_axis(obst_pos, second[..., None].repeat(2, axis=-1), axis=1)  # (k, N, 2)
+    out[..., 12:14] = body_frame(centre - env.pos[rows], env.heading[rows]) / REL_SCALE
 
 
 def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray, *, body: bool) -> None:
