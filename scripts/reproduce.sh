@@ -21,8 +21,9 @@ EVAL_SEED=${EVAL_SEED:-2026}
 # defaults (masac-ca-s8-s*); session 7's, also plain critics (masac-ca-nonorm-s*); session
 # 5-6's, also the paper's observation and the live actor (masac-ca-paperobs-s*); the paper as
 # written, that and one-step targets (masac-ca-1step-s*); and session 7's defaults on 1..5
-# zones per training episode (masac-ca-mixed-s*, configs/mixed-density.toml). masac-ca+ is
-# trained with session 8's defaults (its 16-value "relative-plus" observation). The shipped
+# zones per training episode (masac-ca-mixed-s*, configs/mixed-density.toml). masac-ca+ (its
+# 16-value "relative-plus" observation) is trained with the defaults (masac-ca+-s*, session 10)
+# and with session 8's, i.e. Table 2's wingman P1 of -500 (masac-ca+-s8-s*). The shipped
 # baselines were trained before sessions 5-9 and keep one-step targets, the paper's
 # observation, plain critics, the live actor and Table 2's P1; BASELINE_SET="" trains them
 # with the defaults, like for like.
@@ -42,7 +43,7 @@ for seed in $SEEDS; do
          "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER"
          "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7"
          "masac masac $seed $BASELINE_SET" "maddpg maddpg $seed $BASELINE_SET"
-         "masac-ca+ masac-ca+ $seed --wingmen 2 $S8")
+         "masac-ca+ masac-ca+ $seed --wingmen 2" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8")
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

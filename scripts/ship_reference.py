@@ -13,7 +13,8 @@ from pathlib import Path
 
 from swarmctl.store.reference import write_reference
 
-NOT_SHIPPED = ("random", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step", "masac-ca-mixed")  # nothing to ship; masac-ca's ablations (results.md)
+NOT_SHIPPED = ("random", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step", "masac-ca-mixed",
+               "masac-ca+-s8")  # nothing to ship; the ablations (results.md)
 
 
 def main() -> None:
