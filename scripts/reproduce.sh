@@ -26,7 +26,7 @@ EVAL_SEED=${EVAL_SEED:-2026}
 # and with session 8's, i.e. Table 2's wingman P1 of -500 (masac-ca+-s8-s*). The shipped
 # baselines were trained before sessions 5-9 and keep one-step targets, the paper's
 # observation, plain critics, the live actor and Table 2's P1; BASELINE_SET="" trains them
-# with the defaults, like for like.
+# with the defaults, like for like, as masac-defaults-s* does for MASAC (session 10).
 P500="--set reward.wingman.collision_penalty=-500"
 S8="--set env.observation=relative $P500"
 S7="$S8 --set sac.critic_norm=false"
@@ -42,7 +42,7 @@ for seed in $SEEDS; do
          "masac-ca-paperobs masac-ca $seed $PAPER"
          "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER"
          "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7"
-         "masac masac $seed $BASELINE_SET" "maddpg maddpg $seed $BASELINE_SET"
+         "masac masac $seed $BASELINE_SET" "masac-defaults masac $seed" "maddpg maddpg $seed $BASELINE_SET"
          "masac-ca+ masac-ca+ $seed --wingmen 2" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8")
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
