@@ -178,7 +178,7 @@ class Joint:
 def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int) -> dict[str, Any]:
     n_uavs = wingmen + 1
     joint, joint_bf16 = Joint(n_uavs, seed), Joint(n_uavs, seed, bf16=True)
-    naive = Naive(replay=fill_replay(n_uavs, np.random.default_rng(seed + 1)), seed=seed, batch_size=BATCH_SIZE, prebuilt=PREBUILT_BATCHES)
+    naive = Naive(replay=joint.replay, seed=seed, batch_size=BATCH_SIZE, prebuilt=PREBUILT_BATCHES)  # same transitions, read only
     joint_plain = Joint(n_uavs, seed, critic_norm=False)
     products = update_products(joint.update_only)
     variants = {
@@ -226,7 +226,7 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
     floor = out["matmul_floor"]["updates_per_s"]
     out["gflop_per_update"] = gflop(products)
     out["matmul_products"] = len(products)
-    out["matmul_gflop_per_s"] = gflop(products) * floor
+    out["matmul_gflop_per_s"] = out["gflop_per_update"] * floor
     out["matmul_share"] = ju / floor  # share of an update's time its products take at the floor's speed
     return out
 

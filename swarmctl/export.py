@@ -116,7 +116,7 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     text = to_toml(cfg)
     averaged = getattr(policy.learner, "actor_avg", None) is not None  # sac.policy_avg_tau > 0 (SAC variants)
     leader_fields, wingman_fields = obs_fields(env.observation)
-    extra = {  # the layouts' columns beyond the first ten
+    extras = {  # the layouts' columns beyond the first ten
         "plus": {"plus fields": f"relative vectors / {REL_SCALE:g} m (see swarmctl.env.observations); leader_speed, "
                  "leader_heading as speed, heading"},
         "relative-plus": {"plus fields": f"slot and nearest UAV in the body frame (forward, left) / {REL_SCALE:g} m; "
@@ -124,9 +124,9 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
         "relative-tgo": {"leader_speed, tgo_gap": "wingmen: the leader's speed as speed; (t_go,leader - t_go,self) "
                          f"clipped to +-{cfg.reward.tgo_cap:g} s, / {cfg.reward.tgo_cap:g} (Eq. 16); zeros for the leader"},
     }
-    extra["relative-tgo2"] = extra["relative-tgo"] | {"obstacle2_forward, obstacle2_left": "second-nearest zone centre, "
-                                                     f"body frame / {REL_SCALE:g} m (the nearest when only one zone is in play)"}
-    extra = extra.get(env.observation, {})
+    extras["relative-tgo2"] = extras["relative-tgo"] | {"obstacle2_forward, obstacle2_left": "second-nearest zone centre, "
+                                                       f"body frame / {REL_SCALE:g} m (the nearest when only one zone is in play)"}
+    extra = extras.get(env.observation, {})
 
     def speed(limits) -> dict:
         return {"v_min_m_s": limits.speed_min, "v_max_m_s": limits.speed_max}

@@ -198,7 +198,7 @@ def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: 
     np.put_along_axis(rim, nearest[..., None], np.inf, axis=-1)
     second = np.argmin(rim, axis=-1)  # (k, N)
     second = np.where(np.isfinite(np.take_along_axis(rim, second[..., None], axis=-1)[..., 0]), second, nearest)
-    centre = np.take_along_axis(obst_pos, second[..., None].repeat(2, axis=-1), axis=1)  # (k, N, 2)
+    centre = np.take_along_axis(obst_pos, second[..., None], axis=1)  # (k, N, 2)
     out[..., 12:14] = body_frame(centre - env.pos[rows], env.heading[rows]) / REL_SCALE
 
 
