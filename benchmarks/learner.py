@@ -8,6 +8,9 @@ For a swarm of 1 leader + 1 wingman (n_uavs=2) and 1 leader + 4 wingmen (n_uavs=
 
 * the real learner: `SacLearner(n_uavs=N, cfg=SacConfig(), seed)`; one "joint update" is one
   call of `update`, which updates every role (leader and the shared wingman networks) at once.
+  The default `sac.backward = "fused"` computes the gradients with hand-written backward
+  passes (`swarmctl/learner/fused.py`); the autograd reference (`sac.backward = "autograd"`,
+  the same update) is timed beside it.
   The timed loop is what training pays per update:
   `learner.update(sample_batch(replay, cfg, rng))`: 3-step samples (the default
   `sac.n_step = 3`; `replay.sample` when it is 1), on a `Replay(capacity=20000)` filled with a
@@ -39,6 +42,9 @@ paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op
 * joint_updates_per_s = SacLearner updates (sampling + role_batch included) / s at 1+1;
 * naive_updates_per_s = naive joint updates (sampling included) / s at 1+1;
 * speedup_vs_naive = joint_updates_per_s / naive_updates_per_s; `_4_wingmen` keys: 1+4;
+* joint_updates_per_s_autograd (`_4_wingmen`: at 1+4), speedup_vs_autograd: the real learner
+  with `sac.backward = "autograd"`, and joint_updates_per_s over it; backward: the default's;
+* joint_updates_per_s_bf16: `sac.bf16 = true` (bfloat16 products, autograd);
 * joint_updates_per_s_plain_critics, speedup_vs_naive_plain_critics: the real learner with
   `sac.critic_norm = false` (the paper's critics, like the naive loop's; the default
   layer-normalises them, session 8), at 1+1;
@@ -145,8 +151,8 @@ def n_params(modules) -> int:
 class Joint:
     """The real learner; `full` samples + builds the role batch + updates, `update_only` updates."""
 
-    def __init__(self, n_uavs: int, seed: int, bf16: bool = False, critic_norm: bool = SacConfig().critic_norm):
-        cfg = dataclasses.replace(SacConfig(), bf16=bf16, critic_norm=critic_norm)
+    def __init__(self, n_uavs: int, seed: int, **overrides: Any):
+        cfg = dataclasses.replace(SacConfig(), **overrides)  # SacConfig fields, e.g. backward="autograd"
         self.learner = SacLearner(n_uavs=n_uavs, cfg=cfg, seed=seed, obs_dim=OBS)
         self.replay = fill_replay(n_uavs, np.random.default_rng(seed + 1))
         self.rng = np.random.default_rng(seed + 2)
@@ -177,13 +183,15 @@ class Joint:
 
 def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int) -> dict[str, Any]:
     n_uavs = wingmen + 1
-    joint, joint_bf16 = Joint(n_uavs, seed), Joint(n_uavs, seed, bf16=True)
+    joint, joint_bf16 = Joint(n_uavs, seed), Joint(n_uavs, seed, bf16=True, backward="autograd")
+    joint_autograd = Joint(n_uavs, seed, backward="autograd")
     naive = Naive(replay=joint.replay, seed=seed, batch_size=BATCH_SIZE, prebuilt=PREBUILT_BATCHES)  # same transitions, read only
     joint_plain = Joint(n_uavs, seed, critic_norm=False)
     products = update_products(joint.update_only)
     variants = {
         "joint": joint.full,
-        "joint_bf16": joint_bf16.full,  # sac.bf16 = true: bfloat16 matmuls
+        "joint_autograd": joint_autograd.full,  # sac.backward = "autograd": the reference update
+        "joint_bf16": joint_bf16.full,  # sac.bf16 = true: bfloat16 matmuls (autograd)
         "joint_plain_critics": joint_plain.full,  # sac.critic_norm = false: the paper's critics, as the naive loop
         "joint_update_only": joint.update_only,
         "naive": naive.full,
@@ -271,6 +279,12 @@ def print_table(report: dict[str, Any]) -> None:
             f"{100 * r['matmul_share']:.0f} % of an update's time"
         )
 
+    console.print(
+        f"1+1: sac.backward = {report['backward']!r} {report['joint_updates_per_s']:,.1f}/s, 'autograd' "
+        f"{report['joint_updates_per_s_autograd']:,.1f}/s ({report['speedup_vs_autograd']:.2f}x); bf16 (autograd) "
+        f"{report['joint_updates_per_s_bf16']:,.1f}/s; plain critics {report['joint_updates_per_s_plain_critics']:,.1f}/s"
+    )
+
     def verdict(ok: bool) -> str:
         return "[green]MET[/green]" if ok else "[red]NOT MET[/red]"
 
@@ -321,6 +335,10 @@ def main(argv: list[str] | None = None) -> int:
         "naive_updates_per_s": r1["naive"]["updates_per_s"],
         "naive_update_only_per_s": r1["naive_update_only"]["updates_per_s"],
         "speedup_vs_naive": r1["speedup_vs_naive"],
+        "joint_updates_per_s_autograd": r1["joint_autograd"]["updates_per_s"],
+        "speedup_vs_autograd": r1["joint"]["updates_per_s"] / r1["joint_autograd"]["updates_per_s"],
+        "joint_updates_per_s_autograd_4_wingmen": r4["joint_autograd"]["updates_per_s"],
+        "backward": SacConfig().backward,
         "joint_updates_per_s_bf16": r1["joint_bf16"]["updates_per_s"],
         "joint_updates_per_s_plain_critics": r1["joint_plain_critics"]["updates_per_s"],
         "speedup_vs_naive_plain_critics": r1["joint_plain_critics"]["updates_per_s"] / r1["naive"]["updates_per_s"],

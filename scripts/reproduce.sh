@@ -27,6 +27,11 @@ EVAL_SEED=${EVAL_SEED:-2026}
 # baselines were trained before sessions 5-9 and keep one-step targets, the paper's
 # observation, plain critics, the live actor and Table 2's P1; BASELINE_SET="" trains them
 # with the defaults, like for like, as masac-defaults-s* does for MASAC (session 10).
+# Every group but masac-ca was trained with the autograd update (sac.backward = "autograd";
+# the fused one, the same update in other floating-point rounding, is the default since
+# session 11, and masac-ca-s* are its runs), so AG keeps them bit-for-bit; AG="" retrains
+# them with the default. masac-ca-autograd-s* are masac-ca with it (session 9's runs).
+AG=${AG-"--set sac.backward=autograd"}
 P500="--set reward.wingman.collision_penalty=-500"
 S8="--set env.observation=relative $P500"
 S7="$S8 --set sac.critic_norm=false"
@@ -38,12 +43,12 @@ mkdir -p "$OUT" docs/figures
 #    A job is "name algo seed extra-options"; masac-ca+ (not in the paper) trains with 2 wingmen.
 jobs=()
 for seed in $SEEDS; do
-  jobs+=("masac-ca masac-ca $seed" "masac-ca-s8 masac-ca $seed $S8" "masac-ca-nonorm masac-ca $seed $S7"
-         "masac-ca-paperobs masac-ca $seed $PAPER"
-         "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER"
-         "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7"
-         "masac masac $seed $BASELINE_SET" "masac-defaults masac $seed" "maddpg maddpg $seed $BASELINE_SET"
-         "masac-ca+ masac-ca+ $seed --wingmen 2" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8")
+  jobs+=("masac-ca masac-ca $seed" "masac-ca-autograd masac-ca $seed $AG" "masac-ca-s8 masac-ca $seed $S8 $AG"
+         "masac-ca-nonorm masac-ca $seed $S7 $AG" "masac-ca-paperobs masac-ca $seed $PAPER $AG"
+         "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER $AG"
+         "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7 $AG"
+         "masac masac $seed $BASELINE_SET $AG" "masac-defaults masac $seed $AG" "maddpg maddpg $seed $BASELINE_SET"
+         "masac-ca+ masac-ca+ $seed --wingmen 2 $AG" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG")
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

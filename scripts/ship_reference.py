@@ -13,7 +13,7 @@ from pathlib import Path
 
 from swarmctl.store.reference import write_reference
 
-NOT_SHIPPED = ("random", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step", "masac-ca-mixed",
+NOT_SHIPPED = ("random", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step", "masac-ca-mixed",
                "masac-ca+-s8", "masac-defaults")  # nothing to ship; the ablations (results.md)
 
 

@@ -104,6 +104,7 @@ LEGACY_DEFAULTS = {
     ("env", "observation"): "paper",  # the relative observation became the default in session 7
     ("sac", "policy_avg_tau"): 0.0,  # the averaged evaluation actor became the default in session 7
     ("sac", "critic_norm"): False,  # layer-normalised critics became the default in session 8
+    ("sac", "backward"): "autograd",  # the fused (hand-written) backward became the default in session 11
 }
 
 

@@ -37,6 +37,7 @@ def test_learner_benchmark_quick_prints_json_contract():
         "joint_updates_per_s", "update_only_per_s", "naive_updates_per_s", "speedup_vs_naive",
         "joint_updates_per_s_4_wingmen", "update_only_per_s_4_wingmen", "naive_updates_per_s_4_wingmen",
         "speedup_vs_naive_4_wingmen", "matmul_floor_updates_per_s", "matmul_gflop_per_s",
+        "joint_updates_per_s_autograd", "speedup_vs_autograd", "joint_updates_per_s_autograd_4_wingmen",
     )
     for key in rates:
         assert isinstance(out[key], (int, float)) and out[key] > 0, key
@@ -49,6 +50,7 @@ def test_learner_benchmark_quick_prints_json_contract():
     # and actor forward (5 stacks x 3 layers) and their backward passes; about 0.6 GFLOP
     assert out["results"][0]["matmul_products"] >= 15 and 0.4 < out["gflop_per_update"] < 0.9
     assert out["observation_dim"] == D
+    assert out["backward"] == "fused"  # the default update; the autograd reference is timed beside it
 
 
 def test_distributed_benchmark_quick_prints_json_contract():

@@ -191,7 +191,7 @@ def test_ego_order_and_role_batch():
 
 
 def test_bf16_matmuls_give_close_losses_and_fp32_parameters():
-    full, half = tiny_learner(), tiny_learner(bf16=True)
+    full, half = tiny_learner(), tiny_learner(bf16=True, backward="autograd")
     batch = tiny_batch(4)
     a, b = full.update(batch), half.update(batch)
     np.testing.assert_allclose(b.qf_loss, a.qf_loss, rtol=0.05)

@@ -18,6 +18,7 @@ import torch
 from swarmctl.config import SacConfig
 from swarmctl.env.observations import OBS_DIM
 from swarmctl.learner.batch import N_ROLES, RoleBatch
+from swarmctl.learner.fused import fused_update
 from swarmctl.learner.nets import StackedMLP, actor_head, export_weights, import_weights, squashed_gaussian
 
 ACT_DIM = 2
@@ -100,7 +101,30 @@ class SacLearner:
         return self.qf(x, params).reshape(N_ROLES, 2, -1)
 
     def update(self, b: RoleBatch) -> SacStats:
-        """One gradient step of every role's critics, value net, actor and alpha (Algorithm 1, 13-31)."""
+        """One gradient step of every role's critics, value net, actor and alpha (Algorithm 1, 13-31).
+
+        `sac.backward` picks how the gradients are computed: "autograd" (`_gradient_steps`,
+        the reference, written equation by equation) or "fused" (`fused.fused_update`, the
+        same step with hand-written backward passes, faster; tests check they agree).
+        """
+        if self.cfg.backward == "fused":
+            with torch.no_grad():
+                stats = fused_update(self, b)
+        else:
+            stats = self._gradient_steps(b)
+
+        # Eq. (19): soft update of the target V, w_bar <- (1 - tau) w_bar + tau w
+        with torch.no_grad():
+            torch._foreach_lerp_(list(self.vf_target.parameters()), list(self.vf.parameters()), self.cfg.tau)
+            # averaged actor (not in the paper): theta_bar <- (1 - tau_pi) theta_bar + tau_pi theta
+            if self.actor_avg is not None:
+                torch._foreach_lerp_(list(self.actor_avg.parameters()), list(self.actor.parameters()), self.cfg.policy_avg_tau)
+        self.updates += 1
+        return SacStats(*stats.numpy())
+
+    def _gradient_steps(self, b: RoleBatch) -> torch.Tensor:
+        """Eq. (17), (18), (20) and the alpha loss with autograd, each followed by its Adam step.
+        Returns the statistics (7, R) in `SacStats`' order."""
         cfg, w = self.cfg, b.weight
         alpha = self.log_alpha.exp().detach()  # (R,)
 
@@ -142,21 +166,10 @@ class SacLearner:
         alpha_loss.sum().backward()
         self.alpha_opt.step()
 
-        # Eq. (19): soft update of the target V, w_bar <- (1 - tau) w_bar + tau w
         with torch.no_grad():
-            for target, source in zip(self.vf_target.parameters(), self.vf.parameters()):
-                target.lerp_(source, cfg.tau)
-            # averaged actor (not in the paper): theta_bar <- (1 - tau_pi) theta_bar + tau_pi theta
-            if self.actor_avg is not None:
-                for avg, source in zip(self.actor_avg.parameters(), self.actor.parameters()):
-                    avg.lerp_(source, cfg.policy_avg_tau)
-
-        self.updates += 1
-        with torch.no_grad():
-            stats = torch.stack(
+            return torch.stack(
                 [qf_loss, vf_loss, actor_loss, alpha_loss, self.log_alpha.exp(), -_masked_mean(log_pi, w), _masked_mean(q[:, 0], w)]
-            ).numpy()
-        return SacStats(*stats)
+            )
 
     # ------------------------------------------------------------------ state
 

@@ -1,0 +1,141 @@
+"""The fused update (hand-written backward passes, `sac.backward = "fused"`, the default)
+against the autograd reference (`sac.backward = "autograd"`): same gradients, same steps."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+import torch
+
+from swarmctl.config import Config, ConfigError, SacConfig
+from swarmctl.configfile import config_from_dict, to_toml
+from swarmctl.learner.batch import RoleBatch
+from swarmctl.learner.fused import adam_step, mlp_backward, mlp_forward
+from swarmctl.learner.nets import StackedMLP
+from swarmctl.learner.sac import SacLearner, SacStats
+
+D, N_UAVS, B = 12, 3, 64
+STATS = [f.name for f in fields(SacStats)]
+
+
+def batch(seed: int, *, n_step: bool = True) -> RoleBatch:
+    """A role batch with padded rows (weight 0), terminal rows and m-step discounts."""
+    g = torch.Generator().manual_seed(seed)
+    r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
+    s = D * N_UAVS
+    return RoleBatch(
+        state=r(2, B, s), obs=r(2, B, D), action=torch.tanh(r(2, B, 2)), all_action=torch.tanh(r(2, B, 2 * N_UAVS)),
+        reward=r(2, B), next_state=r(2, B, s), next_obs=r(2, B, D), done=(r(2, B) > 1.0).float(),
+        weight=(r(2, B) > -1.0).float(), discount=torch.full((2, B), 0.9**3) * (r(2, B) > -1.5) if n_step else None,
+    )
+
+
+def pair(**changes) -> tuple[SacLearner, SacLearner]:
+    cfg = replace(SacConfig(hidden=(32, 24)), **changes)
+    ref = SacLearner(n_uavs=N_UAVS, cfg=replace(cfg, backward="autograd"), seed=5, obs_dim=D)
+    fused = SacLearner(n_uavs=N_UAVS, cfg=replace(cfg, backward="fused"), seed=5, obs_dim=D)
+    return ref, fused
+
+
+def grads(learner: SacLearner) -> list[torch.Tensor]:
+    nets = (learner.actor, learner.qf, learner.vf)
+    return [p.grad for net in nets for p in net.parameters()] + [learner.log_alpha.grad]
+
+
+@pytest.mark.parametrize("critic_norm", [True, False])
+def test_one_fused_update_has_the_autograd_gradients_and_statistics(critic_norm):
+    """Adam hides a wrong gradient scale on its first step, so the gradients themselves are compared."""
+    ref, fused = pair(critic_norm=critic_norm)
+    with torch.no_grad():  # some raw log-stds beyond the clamp, where no gradient may flow
+        ref.actor.biases[-1][:, :, 2:] += torch.tensor([6.0, -9.0])
+        fused.actor.biases[-1][:, :, 2:] += torch.tensor([6.0, -9.0])
+    b = batch(0)
+    a, f = ref.update(b), fused.update(b)
+    for name in STATS:
+        np.testing.assert_allclose(getattr(f, name), getattr(a, name), rtol=1e-5, atol=1e-6, err_msg=name)
+    for ga, gf in zip(grads(ref), grads(fused), strict=True):
+        assert gf is not None and gf.shape == ga.shape
+        torch.testing.assert_close(gf, ga, rtol=1e-4, atol=1e-6)
+    assert grads(fused)[0].abs().sum() > 0  # the actor did receive a gradient
+
+
+def test_fused_and_autograd_learners_stay_together_over_updates():
+    ref, fused = pair()
+    for k in range(6):
+        b = batch(k, n_step=k % 2 == 0)  # one-step and m-step samples
+        ref.update(b), fused.update(b)
+    for name in ("actor", "qf", "vf", "vf_target", "actor_avg"):
+        for pa, pf in zip(getattr(ref, name).parameters(), getattr(fused, name).parameters(), strict=True):
+            torch.testing.assert_close(pf, pa, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(fused.log_alpha, ref.log_alpha)
+    assert fused.updates == ref.updates == 6
+    # the generators drew the same noise, so both act alike
+    obs = np.random.default_rng(0).uniform(-1, 1, (3, N_UAVS, D)).astype(np.float32)
+    np.testing.assert_allclose(fused.act(obs), ref.act(obs), atol=1e-4)
+
+
+def test_the_fused_update_is_deterministic_and_resumes_from_a_state_dict():
+    _, one = pair()
+    _, two = pair()
+    for k in range(3):
+        one.update(batch(k))
+    two.load_state_dict(copy.deepcopy(one.state_dict()))  # as a checkpoint file: no tensor shared with `one`
+    a, b = one.update(batch(9)), two.update(batch(9))
+    for name in STATS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    for pa, pb in zip(one.qf.parameters(), two.qf.parameters()):
+        assert torch.equal(pa, pb)
+
+
+@pytest.mark.parametrize("layer_norm", [True, False])
+def test_mlp_backward_matches_autograd_including_a_slice_of_members_and_input_columns(layer_norm):
+    net = StackedMLP(4, (7, 16, 9, 3), init_std=0.3, generator=torch.Generator().manual_seed(1), layer_norm=layer_norm)
+    members = slice(1, None, 2)
+    x = torch.randn(2, 10, 7, requires_grad=True)
+    g_out = torch.randn(2, 10, 3)
+    params = [p[members] for p in list(net.weights) + list(net.biases)]
+    out_ref = net(x, params)
+    out_ref.backward(g_out)
+    out, tape = mlp_forward(net, x.detach(), members=members)
+    torch.testing.assert_close(out, out_ref.detach())
+    got, g_x = mlp_backward(net, tape, g_out, input_cols=slice(5, None))
+    for p, g in zip(list(net.weights) + list(net.biases), got, strict=True):
+        expected = p.grad[members]
+        torch.testing.assert_close(g, expected, rtol=1e-5, atol=1e-6)
+        assert p.grad[0].abs().sum() == 0  # members outside the slice got nothing
+    torch.testing.assert_close(g_x, x.grad[..., 5:], rtol=1e-5, atol=1e-6)
+
+
+def test_adam_step_is_adams_own_step():
+    torch.manual_seed(0)
+    ps = [torch.nn.Parameter(torch.randn(3, 4)), torch.nn.Parameter(torch.randn(5))]
+    qs = [torch.nn.Parameter(p.detach().clone()) for p in ps]
+    opt_p, opt_q = (torch.optim.Adam(v, lr=1e-2, fused=True) for v in (ps, qs))
+    for step in range(4):
+        g = [torch.randn_like(p) for p in ps]
+        for p, q, gi in zip(ps, qs, g):
+            p.grad, q.grad = gi.clone(), gi.clone()
+        opt_p.step()
+        adam_step(opt_q)
+        for p, q in zip(ps, qs):
+            assert torch.equal(p, q), step
+    sp, sq = opt_p.state_dict(), opt_q.state_dict()
+    for k in sp["state"]:
+        for name in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(sp["state"][k][name], sq["state"][k][name])
+
+
+def test_backward_config_is_checked_and_old_runs_keep_autograd():
+    assert SacConfig().backward == "fused"
+    with pytest.raises(ConfigError, match="backward"):
+        SacConfig(backward="jax")
+    with pytest.raises(ConfigError, match="bf16"):
+        SacConfig(bf16=True)  # the fused update is float32 only
+    assert SacConfig(bf16=True, backward="autograd").bf16
+    data = tomllib.loads(to_toml(Config()))
+    del data["sac"]["backward"]  # as every run saved before session 11
+    assert config_from_dict(data).sac.backward == "autograd"
