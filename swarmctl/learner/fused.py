@@ -6,8 +6,8 @@ products (`mlp_forward` keeps what each layer's backward needs; `mlp_backward` w
 back), calls Adam's fused kernel directly (`adam_step`) and skips the gradients nobody uses
 (the critics' in the actor's loss, Q1's in it, the inputs' except the action columns). The
 arithmetic is the reference's; what goes is autograd's graph bookkeeping, Adam's Python
-step and some allocations: 1.2-1.3x faster on this 2-core CPU, where the products
-themselves are 60-65 % of a fused update at one thread (docs/scaling.md). The optimisers,
+step and some allocations: about 1.2x faster on this 2-core CPU, where the products
+themselves take about half of a fused update at one thread (docs/scaling.md). The optimisers,
 their state and the order of the steps are the reference's; `tests/test_fused_update.py`
 checks the gradients one by one and the parameters after several updates. Selected by
 `sac.backward = "fused"` (the default).
