@@ -64,7 +64,7 @@ def mlp_forward(net: StackedMLP, x: torch.Tensor, *, members: slice = slice(None
             tape.pre.append(pre)
             tape.mean.append(mu)
             tape.rstd.append(rstd)
-            x = torch.relu_(x) if net.layer_norm else torch.relu(x)
+            x = torch.relu_(x)  # in place: the pre-ReLU values are not needed (the layer norm keeps its input)
     return x, tape
 
 
