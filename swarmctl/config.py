@@ -365,8 +365,18 @@ def unit_weights(rc: RewardConfig) -> RewardConfig:
     return replace(rc, leader=replace(rc.leader, weights=TermWeights()), wingman=replace(rc.wingman, weights=TermWeights()))
 
 
-# Loading and writing TOML live in swarmctl.configfile; re-exported here for one import path.
-from swarmctl.configfile import config_from_dict, load_config, to_dict, to_toml  # noqa: E402
+# Loading and writing TOML live in swarmctl.configfile; re-exported here for one import path,
+# lazily (PEP 562), so that importing swarmctl.configfile first is no import cycle.
+_FROM_CONFIGFILE = ("config_from_dict", "load_config", "to_dict", "to_toml")
+
+
+def __getattr__(name: str):
+    if name in _FROM_CONFIGFILE:
+        from swarmctl import configfile
+
+        return getattr(configfile, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["Config", "DistributedConfig", "EnvConfig", "RewardConfig", "SacConfig", "TrainConfig", "TermWeights", "RoleLimits",
            "RoleReward", "MasacReward", "TERMS", "ALGOS", "load_config", "config_from_dict", "to_dict", "to_toml", "unit_weights"]

@@ -155,3 +155,11 @@ def test_a_run_saved_before_layer_normalised_critics_keeps_plain_ones():
     assert config_from_dict(data).sac.critic_norm is Config().sac.critic_norm is True
     del data["sac"]["critic_norm"]  # as every run saved before session 8 (runs/reference/masac, maddpg)
     assert config_from_dict(data).sac.critic_norm is False
+
+
+def test_configfile_imports_on_its_own_and_config_reexports_it():
+    """`swarmctl.config` re-exports the TOML helpers lazily: importing `swarmctl.configfile`
+    first (as a script might) must not hit an import cycle."""
+    code = "import swarmctl.configfile as f; from swarmctl.config import load_config; assert load_config is f.load_config"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
