@@ -17,8 +17,9 @@ from swarmctl.learner.batch import RoleBatch
 from swarmctl.learner.fused import adam_step, mlp_backward, mlp_forward
 from swarmctl.learner.nets import StackedMLP
 from swarmctl.learner.sac import SacLearner, SacStats
+from tests.helpers import D
 
-D, N_UAVS, B = 12, 3, 64
+N_UAVS, B = 3, 64
 STATS = [f.name for f in fields(SacStats)]
 
 

@@ -14,13 +14,12 @@ checks the gradients one by one and the parameters after several updates. Select
 """
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 
 from swarmctl.learner.batch import RoleBatch
-from swarmctl.learner.nets import LOG_STD_MAX, LOG_STD_MIN, StackedMLP
+from swarmctl.learner.nets import LOG_STD_MAX, LOG_STD_MIN, StackedMLP, squashed_gaussian
 
 if TYPE_CHECKING:
     from swarmctl.learner.sac import SacLearner
@@ -160,12 +159,8 @@ def fused_update(learner: SacLearner, b: RoleBatch) -> torch.Tensor:
     mean, raw_log_std = out.chunk(2, dim=-1)
     log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
     noise = torch.randn(mean.shape, generator=learner.gen)
+    pi_action, log_pi = squashed_gaussian(mean, log_std, noise)  # (R, B, 2), (R, B): the reference's own
     std = log_std.exp()
-    u = mean + noise * std
-    pi_action = torch.tanh(u)
-    # log pi = sum_j [N(noise_j; 0, 1) - log std_j - log(1 - tanh(u_j)^2)]
-    log_pi = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2.0 * math.pi)).sum(-1)
-    log_pi = log_pi - (2.0 * (math.log(2.0) - u - torch.nn.functional.softplus(-2.0 * u))).sum(-1)  # (R, B)
     # Q0 and Q1 of those actions with the critics just stepped (Q0 taped: the actor's loss needs it)
     x_pi = torch.cat([b.state, pi_action], dim=-1)  # (R, B, S + 2)
     q0_pi, q0_tape = mlp_forward(learner.qf, x_pi, members=slice(0, None, 2))  # members 2r: role r's Q0
