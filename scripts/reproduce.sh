@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (many hours on a 2-core machine: MADDPG runs to its timeouts)
+#   scripts/reproduce.sh                 # everything (a day on a 2-core machine: 13 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #
@@ -26,7 +26,8 @@ EVAL_SEED=${EVAL_SEED:-2026}
 # and with session 8's, i.e. Table 2's wingman P1 of -500 (masac-ca+-s8-s*). The shipped
 # baselines were trained before sessions 5-9 and keep one-step targets, the paper's
 # observation, plain critics, the live actor and Table 2's P1; BASELINE_SET="" trains them
-# with the defaults, like for like, as masac-defaults-s* does for MASAC (session 10).
+# with the defaults, like for like, as masac-defaults-s* does for MASAC (session 10) and
+# maddpg-defaults-s* for MADDPG (session 12; `sac.backward` does not apply to MADDPG).
 # Every group but masac-ca was trained with the autograd update (sac.backward = "autograd";
 # the fused one, the same update in other floating-point rounding, is the default since
 # session 11, and masac-ca-s* are its runs), so AG keeps them bit-for-bit; AG="" retrains
@@ -47,7 +48,9 @@ for seed in $SEEDS; do
          "masac-ca-nonorm masac-ca $seed $S7 $AG" "masac-ca-paperobs masac-ca $seed $PAPER $AG"
          "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER $AG"
          "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7 $AG"
+         "masac-ca-dtgo masac-ca $seed --set reward.wingman.weights.dtgo=0.006"
          "masac masac $seed $BASELINE_SET $AG" "masac-defaults masac $seed $AG" "maddpg maddpg $seed $BASELINE_SET"
+         "maddpg-defaults maddpg $seed"
          "masac-ca+ masac-ca+ $seed --wingmen 2 $AG" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG")
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
@@ -67,10 +70,13 @@ done
 
 # 3. Tables, figures, reference runs.
 python scripts/results.py "$OUT" > docs/results-tables.md
-for algo in masac-ca masac-ca+ masac maddpg; do
+for algo in masac-ca masac-ca+; do
   swarmctl plot $(ls -d "$OUT/$algo"-s? ) --kind curves --out "docs/figures/curves-$algo.png"
 done
-swarmctl plot "$OUT"/masac-ca-s? "$OUT"/masac-ca+-s? "$OUT"/masac-s? "$OUT"/maddpg-s? "$OUT/random" --kind sweep --label sweep --out docs/figures/sweep.png
+for algo in masac maddpg; do  # the baselines with the defaults (like for like), shipped as runs/reference/<algo>
+  swarmctl plot $(ls -d "$OUT/$algo-defaults"-s? ) --kind curves --out "docs/figures/curves-$algo.png"
+done
+swarmctl plot "$OUT"/masac-ca-s? "$OUT"/masac-ca+-s? "$OUT"/masac-defaults-s? "$OUT"/maddpg-defaults-s? "$OUT/random" --kind sweep --label sweep --out docs/figures/sweep.png
 best=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca"]["best_seed"])')
 swarmctl plot "$OUT/masac-ca-s$best" --kind trajectory --label table4 --cell w4-o1 --out docs/figures/trajectory-masac-ca.png
 swarmctl plot "$OUT/masac-ca-s$best" --kind coordination --label table4 --cell w4-o1 --out docs/figures/coordination-masac-ca.png

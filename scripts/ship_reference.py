@@ -3,6 +3,8 @@
     python scripts/ship_reference.py runs/repro
 
 The best seed is the one with the highest mean MSR over its Table 4 rows (scripts/results.py).
+The baselines ship from their groups trained with the defaults (SHIP_AS: masac-defaults as
+`masac`, maddpg-defaults as `maddpg`, session 12), like for like with masac-ca.
 """
 
 import argparse
@@ -14,7 +16,8 @@ from pathlib import Path
 from swarmctl.store.reference import write_reference
 
 NOT_SHIPPED = ("random", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step", "masac-ca-mixed",
-               "masac-ca+-s8", "masac-defaults")  # nothing to ship; the ablations (results.md)
+               "masac-ca-dtgo", "masac-ca+-s8", "masac", "maddpg")  # nothing to ship; the ablations and old baselines (results.md)
+SHIP_AS = {"masac-defaults": "masac", "maddpg-defaults": "maddpg"}  # group -> runs/reference/<name>
 
 
 def main() -> None:
@@ -27,9 +30,9 @@ def main() -> None:
     for algo, info in json.loads(out).items():
         if algo in NOT_SHIPPED or info["best_seed"] is None:
             continue
-        src = args.root / f"{algo}-s{info['best_seed']}"
-        write_reference(src, args.dest / algo)
-        print(f"{algo}: {src} -> {args.dest / algo}")
+        src, dest = args.root / f"{algo}-s{info['best_seed']}", args.dest / SHIP_AS.get(algo, algo)
+        write_reference(src, dest)
+        print(f"{algo}: {src} -> {dest}")
 
 
 if __name__ == "__main__":

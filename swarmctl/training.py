@@ -170,6 +170,8 @@ class Trainer:
         self.episodes, self.env_steps, self.updates = int(c["episodes"]), int(c["env_steps"]), int(c["updates"])
         self.credit, self.best, self.wall_before = float(c["credit"]), float(c["best"]), float(c["wall_time"])
         self.fragments, self.restarts = int(c.get("fragments", 0)), int(c.get("restarts", 0))
+        # the time breakdown goes on from where it stopped (checkpoints before session 12 hold none: 0)
+        self.times.update({k[len("time_"):]: float(v) for k, v in c.items() if k.startswith("time_")})
         if self.learner is not None:
             self.learner.load_state_dict(ckpt["learner"])
         set_rng_state(self.env.rng, ckpt["rng"]["env"])
@@ -187,7 +189,7 @@ class Trainer:
         counters = {
             "episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
             "transitions": self.replay.total, "credit": self.credit, "best": self.best, "wall_time": wall,
-            "fragments": self.fragments, "restarts": self.restarts,
+            "fragments": self.fragments, "restarts": self.restarts, **{f"time_{k}": v for k, v in self.times.items()},
         }
         payload = {
             "meta": self.meta,
@@ -221,8 +223,9 @@ class Trainer:
         finally:
             wall = self.wall_before + time.perf_counter() - self._start
             if self.episodes:
-                self._checkpoint("latest", wall)
-            self.file.set_counters(**{f"time_{k}": v for k, v in self.times.items()})
+                self._checkpoint("latest", wall)  # writes the time_* counters too
+            else:
+                self.file.set_counters(**{f"time_{k}": v for k, v in self.times.items()})
             self.file.close()
         rate = float(np.mean(self.recent)) if self.recent else 0.0
         return Summary(self.run_dir, self.episodes, self.env_steps, self.updates, rate, wall, dict(self.times))

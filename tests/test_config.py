@@ -144,7 +144,7 @@ def test_a_run_saved_before_n_step_existed_keeps_its_one_step_targets():
 def test_a_run_saved_before_the_relative_observation_keeps_the_papers():
     data = tomllib.loads(to_toml(Config()))
     assert config_from_dict(data).env.observation == Config().env.observation == "relative-tgo"  # session 9
-    del data["env"]["observation"]  # as every run saved before session 6 (runs/reference/maddpg)
+    del data["env"]["observation"]  # as every run saved before session 6 (the shipped MADDPG until session 12)
     assert config_from_dict(data).env.observation == "paper"
     data["env"]["observation"] = "relative"
     assert config_from_dict(data).env.observation == "relative"
@@ -153,7 +153,7 @@ def test_a_run_saved_before_the_relative_observation_keeps_the_papers():
 def test_a_run_saved_before_layer_normalised_critics_keeps_plain_ones():
     data = tomllib.loads(to_toml(Config()))
     assert config_from_dict(data).sac.critic_norm is Config().sac.critic_norm is True
-    del data["sac"]["critic_norm"]  # as every run saved before session 8 (runs/reference/masac, maddpg)
+    del data["sac"]["critic_norm"]  # as every run saved before session 8 (the shipped baselines until session 12)
     assert config_from_dict(data).sac.critic_norm is False
 
 

@@ -59,3 +59,30 @@ def test_heuristic_wingman_script_compares_both_wingmen_on_the_same_episodes():
     # the same leader flies the same episodes: its observation has no wingman in it, so its
     # collisions do not depend on which wingman flies with it
     assert rows[0]["outcomes"]["leader_collision"] == rows[1]["outcomes"]["leader_collision"]
+
+
+def test_wingman_failures_names_each_way_a_wingman_breaks_success():
+    from evaluate_checkpoint import wingman_failures
+
+    # 4 episodes x (leader + 3 wingmen); T_max = 100 steps; episode 3's leader never arrived
+    arrive = np.array([[200, 95, 250, -1], [200, 150, 300, 200], [200, -1, 199, 299], [-1, 50, -1, -1]])
+    alive = np.array([[1, 1, 1, 1], [1, 1, 1, 0], [1, 1, 1, 1], [1, 1, 1, 1]], dtype=bool)
+    dist = np.full(arrive.shape, 300.0)
+    dist[0, 3], dist[2, 1] = 600.0, 800.0
+    out = wingman_failures(arrive, alive, dist, window_steps=100.0 - 1e-9)
+    assert out == {"early": 1, "late": 1, "missed": 2, "missed_goal_distance_m": 700.0, "lost": 1, "of": 9}
+
+
+def test_evaluate_checkpoint_script_accounts_for_every_failed_wingman():
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "evaluate_checkpoint.py"), str(ROOT / "runs" / "reference" / "masac-ca"),
+         "--episodes", "20", "--seed", "7", "--wingmen", "3", "--dt", "1"],
+        capture_output=True, text=True, timeout=300, check=True,
+    )
+    r = json.loads(out.stdout)
+    o, f = r["outcomes"], r["wingman_failures"]
+    assert r["episodes"] == 20 and sum(o.values()) == 20
+    # every episode whose leader arrived is a success or wingmen_late, and has 3 wingmen counted
+    assert f["of"] == 3 * (o["success"] + o["wingmen_late"])
+    failed = f["early"] + f["late"] + f["missed"] + f["lost"]
+    assert o["wingmen_late"] <= failed <= 3 * o["wingmen_late"]

@@ -62,8 +62,18 @@ def test_resume_continues_identically(tmp_path):
     Trainer.create(small_cfg(episodes=6), tmp_path / "split").run()
     ck = load_checkpoint(tmp_path / "split" / "checkpoints" / "latest.pt")
     assert ck["counters"]["episodes"] == 6
-    Trainer.resume(tmp_path / "split", episodes=9).run()
+    first = Trainer.resume(tmp_path / "split", episodes=9)
+    before = dict(first.times)  # the first part's time breakdown, restored from the checkpoint
+    assert before["update"] > 0 and before == {k: ck["counters"][f"time_{k}"] for k in before}
+    summary = first.run()
     assert_same_records(episodes_of(tmp_path / "straight"), episodes_of(tmp_path / "split"))
+    # the breakdown of a resumed run covers both parts, as its wall time does
+    assert all(summary.time_split[k] >= before[k] for k in before) and summary.time_split["update"] > before["update"]
+    run = RunFile.open(tmp_path / "split" / "run.h5")
+    try:
+        assert run.f["counters"].attrs["time_update"] == summary.time_split["update"]
+    finally:
+        run.close()
 
 
 def test_checkpoint_restores_identical_actions(tmp_path):
