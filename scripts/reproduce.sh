@@ -23,14 +23,16 @@ EVAL_SEED=${EVAL_SEED:-2026}
 # written, that and one-step targets (masac-ca-1step-s*); and session 7's defaults on 1..5
 # zones per training episode (masac-ca-mixed-s*, configs/mixed-density.toml). masac-ca+ (its
 # 16-value "relative-plus" observation) is trained with the defaults (masac-ca+-s*, session 10)
-# and with session 8's, i.e. Table 2's wingman P1 of -500 (masac-ca+-s8-s*). The shipped
-# baselines were trained before sessions 5-9 and keep one-step targets, the paper's
-# observation, plain critics, the live actor and Table 2's P1; BASELINE_SET="" trains them
-# with the defaults, like for like, as masac-defaults-s* does for MASAC (session 10) and
-# maddpg-defaults-s* for MADDPG (session 12; `sac.backward` does not apply to MADDPG).
-# Every group but masac-ca was trained with the autograd update (sac.backward = "autograd";
-# the fused one, the same update in other floating-point rounding, is the default since
-# session 11, and masac-ca-s* are its runs), so AG keeps them bit-for-bit; AG="" retrains
+# and with session 8's, i.e. Table 2's wingman P1 of -500 (masac-ca+-s8-s*); masac-ca-dtgo-s*
+# doubles the wingman's t_go weight (session 12). The baselines come twice: masac-s* and
+# maddpg-s* as trained before sessions 5-9 (one-step targets, the paper's observation, plain
+# critics, the live actor and Table 2's P1; BASELINE_SET="" trains them with the defaults), and
+# like for like with the defaults, masac-defaults-s* (session 10) and maddpg-defaults-s*
+# (session 12; `sac.backward` does not apply to MADDPG), which are the ones shipped as
+# runs/reference/masac and runs/reference/maddpg (scripts/ship_reference.py).
+# Every SAC group but masac-ca and masac-ca-dtgo was trained with the autograd update
+# (sac.backward = "autograd"; the fused one, the same update in other floating-point rounding,
+# is the default since session 11, and masac-ca-s* are its runs), so AG keeps them bit-for-bit; AG="" retrains
 # them with the default. masac-ca-autograd-s* are masac-ca with it (session 9's runs).
 AG=${AG-"--set sac.backward=autograd"}
 P500="--set reward.wingman.collision_penalty=-500"

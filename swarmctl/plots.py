@@ -168,7 +168,8 @@ def plot_sweep(paths: list[Path], *, label: str | None = None):
     """Collisions and abruptness against the obstacle count, one line per run."""
     ncol = 4 if len(paths) > 12 else 3
     legend_h = 0.25 * -(-len(paths) // ncol) if len(paths) > 6 else 0.0  # inches of shared legend below the panels
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4 + legend_h))
+    height = 4.0 + legend_h
+    fig, axes = plt.subplots(1, 2, figsize=(11, height))
     palette = np.vstack([plt.cm.tab20.colors, plt.cm.tab20b.colors])  # 40 distinct colours
     colors = palette[np.arange(len(paths)) % len(palette)] if len(paths) > 10 else [None] * len(paths)
     for p, color in zip(paths, colors):
@@ -180,7 +181,7 @@ def plot_sweep(paths: list[Path], *, label: str | None = None):
     axes[1].set(xlabel="obstacles", ylabel="abruptness J_A (steps)", title="abruptness")
     if legend_h:  # one legend for both panels, below them, so it hides no line
         fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=ncol, fontsize=8, frameon=False)
-        fig.tight_layout(rect=(0, (legend_h + 0.1) / (4 + legend_h), 1, 1))
+        fig.tight_layout(rect=(0, (legend_h + 0.1) / height, 1, 1))
         return fig
     for ax in axes:
         ax.legend(fontsize=8)
