@@ -44,7 +44,14 @@ paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op
 * speedup_vs_naive = joint_updates_per_s / naive_updates_per_s; `_4_wingmen` keys: 1+4;
 * joint_updates_per_s_autograd (`_4_wingmen`: at 1+4), speedup_vs_autograd: the real learner
   with `sac.backward = "autograd"`, and joint_updates_per_s over it; backward: the default's;
-* joint_updates_per_s_bf16: `sac.bf16 = true` (bfloat16 products, autograd);
+* joint_updates_per_s_compiled (`_4_wingmen`: at 1+4), update_only_per_s_compiled,
+  speedup_vs_naive_compiled: `sac.backward = "compiled"`, the fused update through
+  `torch.compile` (the same equations; inductor's C++ kernels fuse the element-wise work);
+  the `_compiled_bf16` keys: the same with `sac.bf16 = true` (the hidden-by-hidden products in
+  bfloat16); compile_s: seconds of each one's first call, which compiles (about 30 s cold, a
+  few seconds from inductor's on-disk cache); meets_*_target_compiled(_bf16): the targets for
+  them. `--quick` times the compiled variants at 1+1 only (no `_4_wingmen` keys for them);
+* joint_updates_per_s_bf16: `sac.bf16 = true` with autograd (bfloat16 products, every layer);
 * joint_updates_per_s_plain_critics, speedup_vs_naive_plain_critics: the real learner with
   `sac.critic_norm = false` (the paper's critics, like the naive loop's; the default
   layer-normalises them, session 8), at 1+1;
@@ -181,7 +188,8 @@ class Joint:
 # ----------------------------------------------------------------------------- measurement
 
 
-def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int) -> dict[str, Any]:
+def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int, compiled: bool = True) -> dict[str, Any]:
+    """Every variant at 1 + `wingmen`; compiled=False leaves out the torch.compile ones."""
     n_uavs = wingmen + 1
     joint, joint_bf16 = Joint(n_uavs, seed), Joint(n_uavs, seed, bf16=True, backward="autograd")
     joint_autograd = Joint(n_uavs, seed, backward="autograd")
@@ -198,6 +206,14 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
         "naive_update_only": naive.update_only,
         "matmul_floor": products_step(products, seed),  # the update's matrix products alone
     }
+    compile_s = {}
+    if compiled:  # sac.backward = "compiled": the fused update through torch.compile; with sac.bf16 its hidden products in bf16
+        for name, extra in (("joint_compiled", {}), ("joint_compiled_bf16", {"bf16": True})):
+            j = Joint(n_uavs, seed, backward="compiled", **extra)
+            t0 = time.perf_counter()
+            j.update_only()  # the first call compiles (inductor's on-disk cache makes later processes faster)
+            compile_s[name] = time.perf_counter() - t0
+            variants[name], variants[name + "_update_only"] = j.full, j.update_only
     for step in variants.values():  # warm-up: allocator, optimiser state, thread pool
         time_boxed(step)(warmup)
 
@@ -224,6 +240,7 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
             "timed_s": secs[name],
         }
     n, s = timed(time_boxed(joint.sample_only), budget / 4)
+    out["compile_s"] = compile_s
     out["sampling_ms_per_update"] = 1e3 * s / n  # n-step sample + role_batch, timed alone
     out["joint"]["parameters"] = joint.parameters()
     out["naive"]["parameters"] = naive.parameters()
@@ -297,6 +314,15 @@ def print_table(report: dict[str, Any]) -> None:
         f"{report['speedup_vs_naive_4_wingmen']:.2f}x (target >= {SPEEDUP_TARGET:g}x at 1+1): "
         f"{verdict(report['meets_speedup_target'])}"
     )
+    for v, label in (("compiled", "sac.backward = 'compiled'"), ("compiled_bf16", "the same with sac.bf16 = true")):
+        at4 = report.get(f"joint_updates_per_s_{v}_4_wingmen")
+        console.print(
+            f"{label} (compiled in {report['compile_s']['joint_' + v]:.1f} s): {report['joint_updates_per_s_' + v]:,.1f}/s at 1+1 "
+            f"({report['speedup_vs_naive_' + v]:.2f}x the naive loop; update only {report['update_only_per_s_' + v]:,.1f}/s)"
+            + (f", {at4:,.1f}/s at 1+4 ({report[f'speedup_vs_naive_{v}_4_wingmen']:.2f}x)" if at4 else "")
+            + f": >= {UPDATES_TARGET:g}/s {verdict(report[f'meets_updates_target_{v}'])}, "
+            f">= {SPEEDUP_TARGET:g}x {verdict(report[f'meets_speedup_target_{v}'])}"
+        )
     console.print(f"runtime {report['runtime_s']:.1f} s")
 
 
@@ -326,7 +352,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for wingmen in WINGMEN:
         progress(f"timing 1 leader + {wingmen} wingmen ...")
-        results.append(bench_swarm(wingmen, repeats=repeats, budget=budget, warmup=warmup, seed=args.seed))
+        compiled = not args.quick or wingmen == 1  # --quick: the compiled variants at 1 + 1 only
+        results.append(bench_swarm(wingmen, repeats=repeats, budget=budget, warmup=warmup, seed=args.seed, compiled=compiled))
     r1, r4 = results
     report = {
         "benchmark": "swarmctl.learner.sac.SacLearner.update",
@@ -339,6 +366,19 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_vs_autograd": r1["joint"]["updates_per_s"] / r1["joint_autograd"]["updates_per_s"],
         "joint_updates_per_s_autograd_4_wingmen": r4["joint_autograd"]["updates_per_s"],
         "backward": SacConfig().backward,
+        "joint_updates_per_s_compiled": r1["joint_compiled"]["updates_per_s"],
+        "update_only_per_s_compiled": r1["joint_compiled_update_only"]["updates_per_s"],
+        "speedup_vs_naive_compiled": r1["joint_compiled"]["updates_per_s"] / r1["naive"]["updates_per_s"],
+        "joint_updates_per_s_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"],
+        "update_only_per_s_compiled_bf16": r1["joint_compiled_bf16_update_only"]["updates_per_s"],
+        "speedup_vs_naive_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"] / r1["naive"]["updates_per_s"],
+        **({
+            "joint_updates_per_s_compiled_4_wingmen": r4["joint_compiled"]["updates_per_s"],
+            "speedup_vs_naive_compiled_4_wingmen": r4["joint_compiled"]["updates_per_s"] / r4["naive"]["updates_per_s"],
+            "joint_updates_per_s_compiled_bf16_4_wingmen": r4["joint_compiled_bf16"]["updates_per_s"],
+            "speedup_vs_naive_compiled_bf16_4_wingmen": r4["joint_compiled_bf16"]["updates_per_s"] / r4["naive"]["updates_per_s"],
+        } if "joint_compiled" in r4 else {}),
+        "compile_s": r1["compile_s"],
         "joint_updates_per_s_bf16": r1["joint_bf16"]["updates_per_s"],
         "joint_updates_per_s_plain_critics": r1["joint_plain_critics"]["updates_per_s"],
         "speedup_vs_naive_plain_critics": r1["joint_plain_critics"]["updates_per_s"] / r1["naive"]["updates_per_s"],
@@ -355,6 +395,10 @@ def main(argv: list[str] | None = None) -> int:
         "meets_updates_target": bool(r1["joint"]["updates_per_s"] >= UPDATES_TARGET),
         "meets_speedup_target": bool(r1["speedup_vs_naive"] >= SPEEDUP_TARGET),
         "meets_speedup_target_4_wingmen": bool(r4["speedup_vs_naive"] >= SPEEDUP_TARGET),
+        **{f"meets_{t}_target_{v}": bool(ok) for v in ("compiled", "compiled_bf16") for t, ok in (
+            ("updates", r1[f"joint_{v}"]["updates_per_s"] >= UPDATES_TARGET),
+            ("speedup", r1[f"joint_{v}"]["updates_per_s"] >= SPEEDUP_TARGET * r1["naive"]["updates_per_s"]),
+        )},
         "targets": {"joint_updates_per_s": UPDATES_TARGET, "speedup_vs_naive": SPEEDUP_TARGET},
         "torch_threads": torch.get_num_threads(),
         "batch_size": BATCH_SIZE,

@@ -37,7 +37,7 @@ ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
 OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2")
-BACKWARDS = ("autograd", "fused")  # how SacLearner computes gradients (sac.backward)
+BACKWARDS = ("autograd", "fused", "compiled")  # how SacLearner computes gradients (sac.backward)
 # the paper's 10 | masac-ca+'s 16 on it | 10 with goal and zone in the body frame | 16 on that | 12: that and the leader's speed
 # and t_go gap | 14: that and the second-nearest zone
 
@@ -288,7 +288,7 @@ class SacConfig:
     policy_avg_tau: float = 0.001  # > 0: a Polyak-averaged actor, updated at this rate, is the evaluated policy (not in the paper)
     critic_norm: bool = True  # layer normalisation in the critics' hidden layers (not in the paper; False is the paper's)
     bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): ~3x faster matmuls on AMX CPUs
-    backward: str = "fused"  # "fused" | "autograd": hand-written backward passes, the same update, faster (learner/fused.py)
+    backward: str = "fused"  # "fused" | "autograd" | "compiled": hand-written backward passes, the same update, faster; "compiled" runs them through torch.compile (learner/fused.py)
 
     def __post_init__(self) -> None:
         _positive(self, "actor_lr", "critic_lr", "alpha_lr", "init_std", "initial_alpha", "ou_dt")
@@ -301,7 +301,7 @@ class SacConfig:
         _check(self.n_step >= 1, "n_step", f"must be >= 1, got {self.n_step}")
         _check(0 <= self.policy_avg_tau <= 1, "policy_avg_tau", f"must be in [0, 1], got {self.policy_avg_tau}")
         _check(self.backward in BACKWARDS, "backward", f"must be one of {BACKWARDS}, got {self.backward!r}")
-        _check(not (self.bf16 and self.backward == "fused"), "bf16", "needs sac.backward = 'autograd' (the fused update is float32)")
+        _check(not (self.bf16 and self.backward == "fused"), "bf16", "needs sac.backward = 'autograd' or 'compiled' (the fused update is float32)")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -79,9 +79,10 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -
     """The configuration from TOML file `path` (defaults if None) with `section.key=value` overrides.
 
     Raises ConfigError for a missing or unparsable file, an unknown key, a wrong type or
-    an out-of-range value; the message names the key.
+    an out-of-range value; the message names the key. The file's values and the overrides
+    are merged (later ones win) and validated together, in any order.
     """
-    cfg = Config()
+    data: dict[str, Any] = {}
     if path is not None:
         path = Path(path)
         try:
@@ -92,10 +93,18 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -
             raise ConfigError("", f"cannot read config file {path}: {err}") from None
         except tomllib.TOMLDecodeError as err:
             raise ConfigError("", f"config file {path} is not valid TOML: {err}") from None
-        cfg = _merge(cfg, data, "")
-    for text in overrides:
-        cfg = _merge(cfg, _parse_override(text), "")
-    return cfg
+    for text in overrides:  # merged into the file's values first and validated together, so their order does not matter
+        _deep_update(data, _parse_override(text))
+    return _merge(Config(), data, "")
+
+
+def _deep_update(dst: dict[str, Any], src: dict[str, Any]) -> None:
+    """Merge nested dict `src` into `dst` in place (src's values win)."""
+    for key, value in src.items():
+        if isinstance(value, dict) and isinstance(dst.get(key), dict):
+            _deep_update(dst[key], value)
+        else:
+            dst[key] = value
 
 
 # Keys added after runs were first saved, with the value that every run saved without them used.

@@ -108,6 +108,20 @@ def test_override_syntax():
         load_config(None, ["env.dt"])
 
 
+def test_overrides_are_validated_together_in_any_order(tmp_path):
+    """sac.bf16 needs a backward other than the default; either order of the two keys works,
+    over a file's values too, and the last value of a key wins."""
+    for sets in (["sac.bf16=true", "sac.backward=compiled"], ["sac.backward=compiled", "sac.bf16=true"]):
+        cfg = load_config(None, sets)
+        assert cfg.sac.bf16 and cfg.sac.backward == "compiled"
+    path = tmp_path / "c.toml"
+    path.write_text('[sac]\nbackward = "autograd"\n[env]\ndt = 0.5\n')
+    cfg = load_config(path, ["sac.bf16=true", "env.dt=0.25", "env.dt=0.2"])
+    assert cfg.sac.bf16 and cfg.sac.backward == "autograd" and cfg.env.dt == 0.2
+    with pytest.raises(ConfigError, match="bf16"):
+        load_config(None, ["sac.bf16=true"])
+
+
 def test_cli_config_prints_resolved_toml():
     result = CliRunner().invoke(app, ["config", "--set", "env.dt=0.25"])
     assert result.exit_code == 0

@@ -14,7 +14,7 @@ import torch
 from swarmctl.config import Config, ConfigError, SacConfig
 from swarmctl.configfile import config_from_dict, to_toml
 from swarmctl.learner.batch import RoleBatch
-from swarmctl.learner.fused import adam_step, mlp_backward, mlp_forward
+from swarmctl.learner.fused import _bmm, adam_step, mlp_backward, mlp_forward, stack_backward, stack_forward
 from swarmctl.learner.nets import StackedMLP
 from swarmctl.learner.sac import SacLearner, SacStats
 from tests.helpers import D
@@ -128,6 +128,50 @@ def test_adam_step_is_adams_own_step():
     for k in sp["state"]:
         for name in ("step", "exp_avg", "exp_avg_sq"):
             assert torch.equal(sp["state"][k][name], sq["state"][k][name])
+
+
+def test_the_compiled_update_is_the_fused_one_and_shares_its_checkpoints():
+    """sac.backward = "compiled": the same step through torch.compile (element-wise Adam), equal up
+    to rounding; its optimiser state is Adam's own, so either backend resumes the other's state."""
+    _, fused = pair()
+    comp = copy.deepcopy(fused)
+    comp.cfg = replace(fused.cfg, backward="compiled")
+    for k in range(4):  # the first update creates Adam's state (no optimiser step has run yet)
+        a, c = fused.update(batch(k)), comp.update(batch(k))
+    for name in STATS:
+        np.testing.assert_allclose(getattr(c, name), getattr(a, name), rtol=1e-4, atol=1e-5, err_msg=name)
+    for name in ("actor", "qf", "vf", "vf_target", "actor_avg"):
+        for pf, pc in zip(getattr(fused, name).parameters(), getattr(comp, name).parameters(), strict=True):
+            torch.testing.assert_close(pc, pf, rtol=1e-4, atol=1e-5)
+    moved = [float((p0 - p).detach().abs().max()) for p0, p in zip(pair()[1].qf.parameters(), comp.qf.parameters())]
+    assert max(moved) > 1e-3  # the compiled step did write the learner's own tensors
+    sf, sc = fused.qf_opt.state_dict(), comp.qf_opt.state_dict()
+    assert sf["state"].keys() == sc["state"].keys() and float(sc["state"][0]["step"]) == 4.0
+    for k in sf["state"]:
+        for field in ("exp_avg", "exp_avg_sq"):
+            torch.testing.assert_close(sc["state"][k][field], sf["state"][k][field], rtol=1e-3, atol=1e-6)
+    back = pair()[1]  # the compiled learner's checkpoint, resumed by the fused backend
+    back.load_state_dict(copy.deepcopy(comp.state_dict()))
+    np.testing.assert_allclose(back.update(batch(7)).qf_loss, comp.update(batch(7)).qf_loss, rtol=1e-4)
+
+
+def test_bf16_runs_the_hidden_products_in_bfloat16_and_stays_close():
+    """sac.bf16 with the compiled step: products whose sizes all reach BF16_MIN take bfloat16
+    operands (checked here eagerly, through the same `stack_forward` / `stack_backward`)."""
+    net = StackedMLP(2, (7, 64, 64, 3), init_std=0.2, generator=torch.Generator().manual_seed(2), layer_norm=True)
+    x, g_out = torch.randn(2, 96, 7), torch.randn(2, 96, 3)
+    ws, bs = [w.detach() for w in net.weights], [b.detach() for b in net.biases]
+    (y32, t32), (y16, t16) = (stack_forward(ws, bs, x, layer_norm=True, bf16=flag) for flag in (False, True))
+    assert not torch.equal(y16, y32)  # the 64 x 64 product did run in bfloat16
+    torch.testing.assert_close(y16, y32, rtol=0.05, atol=0.02)
+    # the backward pass of one tape (another forward flips ReLUs near 0, which is not rounding)
+    (g32, _), (g16, _) = (stack_backward(t32, g_out, layer_norm=True, bf16=flag) for flag in (False, True))
+    assert not torch.equal(g16[1], g32[1]) and g16[1].dtype == torch.float32  # dL/dW of the 64 x 64 layer
+    for a, b in zip(g16, g32, strict=True):
+        torch.testing.assert_close(a, b, rtol=0.05, atol=0.05 * float(b.abs().max()))
+    small = [w.detach() for w in StackedMLP(2, (7, 32, 3), init_std=0.2).weights]  # below BF16_MIN: float32 as before
+    assert torch.equal(_bmm(x, small[0], True), torch.bmm(x, small[0]))
+    assert SacConfig(bf16=True, backward="compiled").bf16
 
 
 def test_backward_config_is_checked_and_old_runs_keep_autograd():

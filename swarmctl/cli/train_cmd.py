@@ -15,7 +15,7 @@ from rich.table import Table
 from rich.text import Text
 
 from swarmctl.cli.common import fail, user_errors
-from swarmctl.config import ALGOS, load_config
+from swarmctl.config import ALGOS, SAC_ALGOS, load_config
 
 console = Console(stderr=True)
 
@@ -75,6 +75,8 @@ def train(
         f"training [bold]{trainer.cfg.train.algo}[/] in {run} ({trainer.n_uavs - 1} wingmen, seed {trainer.cfg.train.seed}, "
         f"{threads} torch threads) {where}"
     )
+    if trainer.cfg.train.algo in SAC_ALGOS and trainer.cfg.sac.backward == "compiled":
+        console.print("sac.backward = compiled: the first update compiles it (torch.compile, about 30 s; seconds once cached)")
 
     stop = {"requested": False}
 

@@ -11,10 +11,18 @@ themselves take about half of a fused update at one thread (docs/scaling.md). Th
 their state and the order of the steps are the reference's; `tests/test_fused_update.py`
 checks the gradients one by one and the parameters after several updates. Selected by
 `sac.backward = "fused"` (the default).
+
+The step itself (`sac_step`) is a pure function of tensors, so `sac.backward = "compiled"`
+runs the same equations through `torch.compile` (inductor's C++ kernels fuse the element-wise
+work between the products; Adam is then written element-wise, `adam_elementwise`, because
+Adam's fused kernel cannot be traced). Its arithmetic is the same up to float rounding (not
+bit for bit: inductor orders sums its own way); it compiles once per process and shape (about
+30 s the first time on this machine, a few seconds from inductor's on-disk cache).
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+import functools
+from typing import TYPE_CHECKING, Callable, NamedTuple
 
 import torch
 
@@ -43,21 +51,30 @@ class Tape(NamedTuple):
     weights: list[torch.Tensor]
 
 
-def mlp_forward(net: StackedMLP, x: torch.Tensor, *, members: slice = slice(None)) -> tuple[torch.Tensor, Tape]:
-    """`net(x)` for x (E, B, in) -> (E, B, out), plus the tape for `mlp_backward`.
+BF16_MIN = 64  # bf16=True: products whose three sizes all reach this run in bfloat16
 
-    members: which of the stack's members to run (e.g. slice(0, None, 2), every role's Q0);
-    x then has that many. Parameters are read, never tracked by autograd. float32 only.
-    """
-    ws = [w.detach()[members] for w in net.weights]
-    bs = [b.detach()[members] for b in net.biases]
+
+def _bmm(a: torch.Tensor, b: torch.Tensor, bf16: bool) -> torch.Tensor:
+    """a (E, M, K) @ b (E, K, N) in float32, or with bf16 and M, K, N >= BF16_MIN, from
+    bfloat16-rounded operands (the product rounded to bfloat16, returned as float32)."""
+    if bf16 and min(a.shape[-2], a.shape[-1], b.shape[-1]) >= BF16_MIN:
+        return torch.bmm(a.bfloat16(), b.bfloat16()).float()
+    return torch.bmm(a, b)
+
+
+def stack_forward(
+    ws: list[torch.Tensor], bs: list[torch.Tensor], x: torch.Tensor, *, layer_norm: bool, bf16: bool = False
+) -> tuple[torch.Tensor, Tape]:
+    """A stack's forward pass from its weights ws[i] (E, in_i, out_i) and biases bs[i]
+    (E, 1, out_i): x (E, B, in) -> (E, B, out), plus the tape for `stack_backward`.
+    bf16: the hidden-by-hidden products in bfloat16 (`_bmm`)."""
     tape = Tape([], [], [], [], ws)
     for i, (w, b) in enumerate(zip(ws, bs)):
         tape.inputs.append(x)
-        x = torch.bmm(x, w).add_(b)  # x W + b
+        x = _bmm(x, w, bf16).add_(b)  # x W + b
         if i < len(ws) - 1:
             mu = rstd = pre = None
-            if net.layer_norm:
+            if layer_norm:
                 pre = x
                 x, mu, rstd = _aten.native_layer_norm(x, x.shape[-1:], None, None, LN_EPS)
             tape.pre.append(pre)
@@ -67,10 +84,11 @@ def mlp_forward(net: StackedMLP, x: torch.Tensor, *, members: slice = slice(None
     return x, tape
 
 
-def mlp_backward(
-    net: StackedMLP, tape: Tape, grad: torch.Tensor, *, params: bool = True, input_cols: slice | None = None,
+def stack_backward(
+    tape: Tape, grad: torch.Tensor, *, layer_norm: bool, params: bool = True, input_cols: slice | None = None,
+    bf16: bool = False,
 ) -> tuple[list[torch.Tensor], torch.Tensor | None]:
-    """Backward pass of `mlp_forward`: grad = dL/d out (E, B, out).
+    """Backward pass of `stack_forward`: grad = dL/d out (E, B, out); bf16 as there.
 
     Returns the parameter gradients (weights then biases, shaped like them; empty when
     params=False) and dL/d x[..., input_cols] (E, B, len(cols)), or None when input_cols is None.
@@ -82,12 +100,12 @@ def mlp_backward(
     for i in range(n - 1, -1, -1):
         w, h = tape.weights[i], tape.inputs[i]
         if params:
-            gw[i] = torch.bmm(h.transpose(1, 2), grad)  # dL/dW = h^T g   (E, in, out)
+            gw[i] = _bmm(h.transpose(1, 2), grad, bf16)  # dL/dW = h^T g   (E, in, out)
             gb[i] = grad.sum(1, keepdim=True)  # dL/db = sum_B g     (E, 1, out)
         if i > 0:
-            grad = torch.bmm(grad, w.transpose(1, 2))  # dL/dh = g W^T  (E, B, in)
+            grad = _bmm(grad, w.transpose(1, 2), bf16)  # dL/dh = g W^T  (E, B, in)
             grad = _aten.threshold_backward(grad, h, 0.0)  # ReLU: 0 where h <= 0
-            if net.layer_norm:  # layer norm without gain or bias
+            if layer_norm:  # layer norm without gain or bias
                 grad = _aten.native_layer_norm_backward(
                     grad, tape.pre[i - 1], h.shape[-1:], tape.mean[i - 1], tape.rstd[i - 1], None, None, [True, False, False]
                 )[0]
@@ -96,104 +114,235 @@ def mlp_backward(
     return (gw + gb) if params else [], grad_in
 
 
-def _set_grads(net: StackedMLP, grads: list[torch.Tensor]) -> None:
-    for p, g in zip(list(net.weights) + list(net.biases), grads):
-        p.grad = g
+def mlp_forward(net: StackedMLP, x: torch.Tensor, *, members: slice = slice(None)) -> tuple[torch.Tensor, Tape]:
+    """`net(x)` for x (E, B, in) -> (E, B, out), plus the tape for `mlp_backward`.
 
-
-def adam_step(opt: torch.optim.Optimizer) -> None:
-    """`opt.step()` of a one-group fused `torch.optim.Adam`, without its Python bookkeeping.
-
-    Runs the kernel Adam's own step runs (`torch._fused_adam_`) on the optimiser's own state
-    tensors, so the result and the optimiser's `state_dict` are the same. The first step,
-    which creates that state, is Adam's own.
+    members: which of the stack's members to run (e.g. slice(0, None, 2), every role's Q0);
+    x then has that many. Parameters are read, never tracked by autograd. float32 only.
     """
+    ws = [w.detach()[members] for w in net.weights]
+    bs = [b.detach()[members] for b in net.biases]
+    return stack_forward(ws, bs, x, layer_norm=net.layer_norm)
+
+
+def mlp_backward(
+    net: StackedMLP, tape: Tape, grad: torch.Tensor, *, params: bool = True, input_cols: slice | None = None,
+) -> tuple[list[torch.Tensor], torch.Tensor | None]:
+    """`stack_backward` of `net`'s forward pass (see there)."""
+    return stack_backward(tape, grad, layer_norm=net.layer_norm, params=params, input_cols=input_cols)
+
+
+class AdamState(NamedTuple):
+    """One optimiser's tensors, in its parameters' order (updated in place): the parameters,
+    their exp_avg and exp_avg_sq (shaped like them) and step counts (0-d float32)."""
+
+    params: list[torch.Tensor]
+    exp_avg: list[torch.Tensor]
+    exp_avg_sq: list[torch.Tensor]
+    step: list[torch.Tensor]
+
+
+class AdamHyper(NamedTuple):
+    lr: float
+    beta1: float
+    beta2: float
+    eps: float
+    weight_decay: float
+
+
+def adam_tensors(opt: torch.optim.Optimizer) -> tuple[AdamState, AdamHyper]:
+    """The state of a one-group fused `torch.optim.Adam`, created as Adam's first step creates
+    it when it does not exist yet (zeros, step 0), so `opt.state_dict()` stays Adam's own."""
     (group,) = opt.param_groups
     if not group["fused"] or group["amsgrad"] or group["maximize"] or group["decoupled_weight_decay"]:
-        raise ValueError("adam_step runs plain fused Adam only")
+        raise ValueError("the fused update runs plain fused Adam only")
     params = group["params"]
-    if len(opt.state) < len(params):
-        opt.step()
-        return
+    for p in params:
+        if p not in opt.state or not opt.state[p]:
+            opt.state[p] = {
+                "step": torch.zeros((), dtype=torch.float32),
+                "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
+                "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
+            }
     states = [opt.state[p] for p in params]
-    steps = [s["step"] for s in states]
-    torch._foreach_add_(steps, 1)
+    state = AdamState(params, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [s["step"] for s in states])
     beta1, beta2 = group["betas"]
+    return state, AdamHyper(group["lr"], beta1, beta2, group["eps"], group["weight_decay"])
+
+
+def adam_fused(s: AdamState, h: AdamHyper, grads: list[torch.Tensor]) -> None:
+    """Adam's step with Adam's own kernel (`torch._fused_adam_`): the result of `opt.step()`.
+    Parameters that require grad also get their `.grad` (what tests read)."""
+    for p, g in zip(s.params, grads):
+        if p.requires_grad:
+            p.grad = g
+    torch._foreach_add_(s.step, 1)
     torch._fused_adam_(
-        params, [p.grad for p in params], [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [], steps,
-        amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
-        maximize=False, grad_scale=None, found_inf=None,
+        s.params, grads, s.exp_avg, s.exp_avg_sq, [], s.step, amsgrad=False, lr=h.lr, beta1=h.beta1, beta2=h.beta2,
+        weight_decay=h.weight_decay, eps=h.eps, maximize=False, grad_scale=None, found_inf=None,
     )
 
 
-def fused_update(learner: SacLearner, b: RoleBatch) -> torch.Tensor:
+def adam_elementwise(s: AdamState, h: AdamHyper, grads: list[torch.Tensor]) -> None:
+    """The same step as element-wise tensor arithmetic (for `torch.compile`); equal to
+    `adam_fused` up to float rounding. All steps of one optimiser are equal."""
+    torch._foreach_add_(s.step, 1)
+    step = s.step[0]
+    step_size = h.lr / (1.0 - h.beta1**step)  # lr / (1 - beta1^t)
+    bias2_sqrt = (1.0 - h.beta2**step).sqrt()  # sqrt(1 - beta2^t)
+    for p, g, m, v in zip(s.params, grads, s.exp_avg, s.exp_avg_sq):
+        if h.weight_decay:
+            g = g + h.weight_decay * p
+        m.lerp_(g, 1.0 - h.beta1)  # m <- beta1 m + (1 - beta1) g
+        v.mul_(h.beta2).addcmul_(g, g, value=1.0 - h.beta2)  # v <- beta2 v + (1 - beta2) g^2
+        p.sub_(step_size * m / (v.sqrt() / bias2_sqrt + h.eps))  # p <- p - lr m_hat / (sqrt(v_hat) + eps)
+
+
+def adam_step(opt: torch.optim.Optimizer) -> None:
+    """`opt.step()` of a one-group fused `torch.optim.Adam` from its parameters' `.grad`,
+    without its Python bookkeeping (same kernel, same state)."""
+    state, hyper = adam_tensors(opt)
+    adam_fused(state, hyper, [p.grad for p in state.params])
+
+
+class Hyper(NamedTuple):
+    """The step's constants: discount, per-role target entropy, critics' layer norm,
+    bfloat16 hidden-by-hidden products (`sac.bf16` with the compiled step), and the rates of
+    the target V's and the averaged actor's soft updates."""
+
+    gamma: float
+    target_entropy: float
+    layer_norm: bool
+    bf16: bool
+    tau: float
+    avg_tau: float
+
+
+class Nets(NamedTuple):
+    """What one step reads and writes: the optimisers' tensors (actor, Q critics, V critic,
+    alpha; `AdamState`), the target V's and the averaged actor's weights then biases (empty
+    list without an averaged actor), all updated in place."""
+
+    actor: AdamState
+    qf: AdamState
+    vf: AdamState
+    alpha: AdamState
+    vf_target: list[torch.Tensor]
+    actor_avg: list[torch.Tensor]
+
+
+def _split(params: list[torch.Tensor], members: slice = slice(None)) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    n = len(params) // 2
+    return [p.detach()[members] for p in params[:n]], [p.detach()[members] for p in params[n:]]
+
+
+def sac_step(
+    nets: Nets, hyper: Hyper, opt_hyper: tuple[AdamHyper, ...], b: RoleBatch, noise: torch.Tensor,
+    adam: Callable[[AdamState, AdamHyper, list[torch.Tensor]], None],
+) -> torch.Tensor:
     """One step of `SacLearner.update`, same equations, same order, gradients by hand.
 
-    learner: a SacLearner (its networks, optimisers, log_alpha, generator and config), stepped
-    in place; b: the role batch (R = 2 roles, B rows, state width S = D N; `RoleBatch`).
-    Returns the statistics (7, R) in `SacStats`' order (losses, alpha, entropy in nats, mean Q0).
-    The soft target update (Eq. 19) is the caller's, as for the reference.
+    nets: the tensors, stepped in place; opt_hyper: the Adam constants of actor, qf, vf,
+    alpha; b: the role batch (R = 2 roles, B rows, state width S = D N; `RoleBatch`); noise
+    (R, B, 2): the standard normal draw of the fresh actions; adam: `adam_fused` or
+    `adam_elementwise`. Returns the statistics (7, R) in `SacStats`' order (losses, alpha,
+    entropy in nats, mean Q0).
     """
-    cfg, w = learner.cfg, b.weight
+    h_actor, h_qf, h_vf, h_alpha = opt_hyper
+    ln, bf = hyper.layer_norm, hyper.bf16
+    w = b.weight
     R, B = w.shape
     count = w.sum(1).clamp_min(1.0)  # (R,)
     wm = w / count[:, None]  # (R, B): weights of the per-role masked means
-    alpha = learner.log_alpha.detach().exp()  # (R,)
+    log_alpha = nets.alpha.params[0]
+    alpha = log_alpha.detach().exp()  # (R,)
     S = b.state.shape[-1]
 
     # Eq. (17): U_q = r + gamma V_target(S'); L_q = E[(Q_i(S, A) - U_q)^2], i = 0, 1
-    v_next, _ = mlp_forward(learner.vf_target, b.next_state)
-    gamma = cfg.gamma if b.discount is None else b.discount
+    v_next, _ = stack_forward(*_split(nets.vf_target), b.next_state, layer_norm=ln, bf16=bf)
+    gamma = hyper.gamma if b.discount is None else b.discount
     u_q = b.reward + gamma * (1.0 - b.done) * v_next.squeeze(-1)  # (R, B)
     x_q = torch.cat([b.state, b.action], dim=-1).repeat_interleave(2, dim=0)  # (2R, B, S + 2)
-    q, tape = mlp_forward(learner.qf, x_q)
+    q, tape = stack_forward(*_split(nets.qf.params), x_q, layer_norm=ln, bf16=bf)
     q = q.view(R, 2, B)
     td = q - u_q[:, None]
     qf_loss = (td.pow(2).sum(1) * wm).sum(1)  # (R,)
-    grads, _ = mlp_backward(learner.qf, tape, (2.0 * td * wm[:, None]).view(2 * R, B, 1))  # dL_q/dQ_i
-    _set_grads(learner.qf, grads)
-    adam_step(learner.qf_opt)
+    grads, _ = stack_backward(tape, (2.0 * td * wm[:, None]).view(2 * R, B, 1), layer_norm=ln, bf16=bf)  # dL_q/dQ_i
+    adam(nets.qf, h_qf, grads)
 
     # Fresh actions A ~ pi(.|s) with log pi, reparameterised: u = mean + std * noise, A = tanh(u)
-    out, actor_tape = mlp_forward(learner.actor, b.obs)  # (R, B, 4)
+    out, actor_tape = stack_forward(*_split(nets.actor.params), b.obs, layer_norm=False, bf16=bf)  # (R, B, 4)
     mean, raw_log_std = out.chunk(2, dim=-1)
     log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
-    noise = torch.randn(mean.shape, generator=learner.gen)
     pi_action, log_pi = squashed_gaussian(mean, log_std, noise)  # (R, B, 2), (R, B): the reference's own
     std = log_std.exp()
     # Q0 and Q1 of those actions with the critics just stepped (Q0 taped: the actor's loss needs it)
     x_pi = torch.cat([b.state, pi_action], dim=-1)  # (R, B, S + 2)
-    q0_pi, q0_tape = mlp_forward(learner.qf, x_pi, members=slice(0, None, 2))  # members 2r: role r's Q0
-    q1_pi, _ = mlp_forward(learner.qf, x_pi, members=slice(1, None, 2))
+    q0_pi, q0_tape = stack_forward(*_split(nets.qf.params, slice(0, None, 2)), x_pi, layer_norm=ln, bf16=bf)  # members 2r: role r's Q0
+    q1_pi, _ = stack_forward(*_split(nets.qf.params, slice(1, None, 2)), x_pi, layer_norm=ln, bf16=bf)
     q0_pi, q1_pi = q0_pi.squeeze(-1), q1_pi.squeeze(-1)  # (R, B)
 
     # Eq. (18): U_v = min_i Q_i(S, A) - alpha log pi(A|S); L_v = E[(V(S) - U_v)^2]
     u_v = torch.min(q0_pi, q1_pi) - alpha[:, None] * log_pi
-    v, v_tape = mlp_forward(learner.vf, b.state)
+    v, v_tape = stack_forward(*_split(nets.vf.params), b.state, layer_norm=ln, bf16=bf)
     dv = v.squeeze(-1) - u_v
     vf_loss = (dv.pow(2) * wm).sum(1)
-    grads, _ = mlp_backward(learner.vf, v_tape, (2.0 * dv * wm).unsqueeze(-1))
-    _set_grads(learner.vf, grads)
-    adam_step(learner.vf_opt)
+    grads, _ = stack_backward(v_tape, (2.0 * dv * wm).unsqueeze(-1), layer_norm=ln, bf16=bf)
+    adam(nets.vf, h_vf, grads)
 
     # Eq. (20): L_pi = E[alpha log pi(A|S) - Q0(S, A)], through A into the frozen Q0 of each role
     actor_loss = ((alpha[:, None] * log_pi - q0_pi) * wm).sum(1)
-    _, g_action = mlp_backward(learner.qf, q0_tape, -wm.unsqueeze(-1), params=False, input_cols=slice(S, None))  # dL/dA
+    _, g_action = stack_backward(q0_tape, -wm.unsqueeze(-1), layer_norm=ln, params=False, input_cols=slice(S, None), bf16=bf)  # dL/dA
     g_logpi = (alpha[:, None] * wm).unsqueeze(-1)  # dL/dlog pi (R, B, 1)
     # d log pi / du_j = 2 tanh(u_j); dA_j/du_j = 1 - A_j^2; d log pi / d log std_j = -1 (+ via u)
     g_u = g_action * (1.0 - pi_action.pow(2)) + g_logpi * 2.0 * pi_action
     g_log_std = g_u * noise * std - g_logpi
     g_log_std = torch.where((raw_log_std >= LOG_STD_MIN) & (raw_log_std <= LOG_STD_MAX), g_log_std, 0.0)
-    grads, _ = mlp_backward(learner.actor, actor_tape, torch.cat([g_u, g_log_std], dim=-1))
-    _set_grads(learner.actor, grads)
-    adam_step(learner.actor_opt)
+    grads, _ = stack_backward(actor_tape, torch.cat([g_u, g_log_std], dim=-1), layer_norm=False, bf16=bf)
+    adam(nets.actor, h_actor, grads)
 
     # Automatic entropy: L_alpha = E[-log alpha (log pi + H_target)]
-    target = log_pi + cfg.target_entropy
-    alpha_loss = -learner.log_alpha.detach() * (target * wm).sum(1)
-    learner.log_alpha.grad = -(target * wm).sum(1)
-    adam_step(learner.alpha_opt)
+    target = log_pi + hyper.target_entropy
+    alpha_loss = -log_alpha.detach() * (target * wm).sum(1)
+    adam(nets.alpha, h_alpha, [-(target * wm).sum(1)])  # dL_alpha / dlog alpha
+
+    # Eq. (19): soft update of the target V, w_bar <- (1 - tau) w_bar + tau w
+    torch._foreach_lerp_(nets.vf_target, nets.vf.params, hyper.tau)
+    # averaged actor (not in the paper): theta_bar <- (1 - tau_pi) theta_bar + tau_pi theta
+    if nets.actor_avg:
+        torch._foreach_lerp_(nets.actor_avg, nets.actor.params, hyper.avg_tau)
 
     entropy = -(log_pi * wm).sum(1)
     q_mean = (q[:, 0] * wm).sum(1)
-    return torch.stack([qf_loss, vf_loss, actor_loss, alpha_loss, learner.log_alpha.detach().exp(), entropy, q_mean])
+    return torch.stack([qf_loss, vf_loss, actor_loss, alpha_loss, log_alpha.detach().exp(), entropy, q_mean])
+
+
+@functools.cache
+def compiled_step() -> Callable[..., torch.Tensor]:
+    """`sac_step` with `adam_elementwise` through `torch.compile` (one per process; it
+    compiles again for every new shape of batch or network)."""
+
+    def step(nets: Nets, hyper: Hyper, opt_hyper: tuple[AdamHyper, ...], b: RoleBatch, noise: torch.Tensor) -> torch.Tensor:
+        return sac_step(nets, hyper, opt_hyper, b, noise, adam_elementwise)
+
+    return torch.compile(step, fullgraph=True, dynamic=False)
+
+
+def fused_update(learner: SacLearner, b: RoleBatch) -> torch.Tensor:
+    """One step of `SacLearner.update` by `sac_step`: learner (its networks, optimisers,
+    log_alpha, generator and config) stepped in place; b the role batch. Returns the
+    statistics (7, R) in `SacStats`' order. `sac.backward = "compiled"` runs it compiled."""
+    cfg = learner.cfg
+    opts = [adam_tensors(o) for o in (learner.actor_opt, learner.qf_opt, learner.vf_opt, learner.alpha_opt)]
+    noise = torch.randn(b.action.shape, generator=learner.gen)  # the actions' noise (R, B, 2)
+    hyper = Hyper(
+        float(cfg.gamma), float(cfg.target_entropy), bool(cfg.critic_norm), bool(cfg.bf16), float(cfg.tau), float(cfg.policy_avg_tau)
+    )
+    opt_hyper = tuple(h for _, h in opts)
+    averaged = [] if learner.actor_avg is None else list(learner.actor_avg.parameters())
+    if cfg.backward == "compiled":
+        detached = [AdamState(*([t.detach() for t in ts] for ts in s)) for s, _ in opts]
+        nets = Nets(*detached, [p.detach() for p in learner.vf_target.parameters()], [p.detach() for p in averaged])
+        return compiled_step()(nets, hyper, opt_hyper, b, noise)
+    nets = Nets(*(s for s, _ in opts), list(learner.vf_target.parameters()), averaged)
+    return sac_step(nets, hyper, opt_hyper, b, noise, adam_fused)

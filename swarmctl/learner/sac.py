@@ -55,7 +55,10 @@ class SacLearner:
         self.gen = torch.Generator().manual_seed(seed)
         hidden = tuple(cfg.hidden)
         state_dim = obs_dim * n_uavs
-        opts = {"init_std": cfg.init_std, "compute_dtype": torch.bfloat16 if cfg.bf16 else torch.float32}
+        # sac.bf16 with autograd: every product of the networks in bfloat16 (acting too); with the
+        # compiled step only the update's hidden-by-hidden products (learner/fused.py)
+        bf16_modules = cfg.bf16 and cfg.backward == "autograd"
+        opts = {"init_std": cfg.init_std, "compute_dtype": torch.bfloat16 if bf16_modules else torch.float32}
         self.actor = StackedMLP(N_ROLES, (obs_dim, *hidden, 2 * ACT_DIM), generator=self.gen, **opts)
         # members 2r and 2r + 1 are role r's Q0 and Q1
         critic = opts | {"layer_norm": cfg.critic_norm}
@@ -107,18 +110,17 @@ class SacLearner:
         the reference, written equation by equation) or "fused" (`fused.fused_update`, the
         same step with hand-written backward passes, faster; tests check they agree).
         """
-        if self.cfg.backward == "fused":
+        if self.cfg.backward in ("fused", "compiled"):
             with torch.no_grad():
-                stats = fused_update(self, b)
+                stats = fused_update(self, b)  # the soft updates below included (`fused.sac_step`)
         else:
             stats = self._gradient_steps(b)
-
-        # Eq. (19): soft update of the target V, w_bar <- (1 - tau) w_bar + tau w
-        with torch.no_grad():
-            torch._foreach_lerp_(list(self.vf_target.parameters()), list(self.vf.parameters()), self.cfg.tau)
-            # averaged actor (not in the paper): theta_bar <- (1 - tau_pi) theta_bar + tau_pi theta
-            if self.actor_avg is not None:
-                torch._foreach_lerp_(list(self.actor_avg.parameters()), list(self.actor.parameters()), self.cfg.policy_avg_tau)
+            with torch.no_grad():
+                # Eq. (19): soft update of the target V, w_bar <- (1 - tau) w_bar + tau w
+                torch._foreach_lerp_(list(self.vf_target.parameters()), list(self.vf.parameters()), self.cfg.tau)
+                # averaged actor (not in the paper): theta_bar <- (1 - tau_pi) theta_bar + tau_pi theta
+                if self.actor_avg is not None:
+                    torch._foreach_lerp_(list(self.actor_avg.parameters()), list(self.actor.parameters()), self.cfg.policy_avg_tau)
         self.updates += 1
         return SacStats(*stats.numpy())
 
