@@ -287,7 +287,7 @@ class SacConfig:
     n_step: int = 3  # n-step targets; 1 is Eq. (17) as written (not in the paper; docs/learning.md)
     policy_avg_tau: float = 0.001  # > 0: a Polyak-averaged actor, updated at this rate, is the evaluated policy (not in the paper)
     critic_norm: bool = True  # layer normalisation in the critics' hidden layers (not in the paper; False is the paper's)
-    bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): ~3x faster matmuls on AMX CPUs
+    bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): every product with autograd, the hidden ones with "compiled"
     backward: str = "fused"  # "fused" | "autograd" | "compiled": hand-written backward passes, the same update, faster; "compiled" runs them through torch.compile (learner/fused.py)
 
     def __post_init__(self) -> None:

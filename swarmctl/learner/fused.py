@@ -2,8 +2,9 @@
 
 `SacLearner._gradient_steps` (autograd) is the reference: it reads like the paper, one
 equation per line. This module computes the same gradients with explicit batched matrix
-products (`mlp_forward` keeps what each layer's backward needs; `mlp_backward` walks it
-back), calls Adam's fused kernel directly (`adam_step`) and skips the gradients nobody uses
+products (`stack_forward` keeps what each layer's backward needs; `stack_backward` walks
+it back; `mlp_forward` / `mlp_backward` do the same for a `StackedMLP`), calls Adam's fused
+kernel directly (`adam_fused`) and skips the gradients nobody uses
 (the critics' in the actor's loss, Q1's in it, the inputs' except the action columns). The
 arithmetic is the reference's; what goes is autograd's graph bookkeeping, Adam's Python
 step and some allocations: about 1.2x faster on this 2-core CPU, where the products
@@ -143,6 +144,8 @@ class AdamState(NamedTuple):
 
 
 class AdamHyper(NamedTuple):
+    """One optimiser's constants (its param group's lr, betas, eps and weight decay)."""
+
     lr: float
     beta1: float
     beta2: float
@@ -158,7 +161,7 @@ def adam_tensors(opt: torch.optim.Optimizer) -> tuple[AdamState, AdamHyper]:
         raise ValueError("the fused update runs plain fused Adam only")
     params = group["params"]
     for p in params:
-        if p not in opt.state or not opt.state[p]:
+        if not opt.state.get(p):
             opt.state[p] = {
                 "step": torch.zeros((), dtype=torch.float32),
                 "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),

@@ -107,8 +107,9 @@ class SacLearner:
         """One gradient step of every role's critics, value net, actor and alpha (Algorithm 1, 13-31).
 
         `sac.backward` picks how the gradients are computed: "autograd" (`_gradient_steps`,
-        the reference, written equation by equation) or "fused" (`fused.fused_update`, the
-        same step with hand-written backward passes, faster; tests check they agree).
+        the reference, written equation by equation), "fused" (`fused.fused_update`, the
+        same step with hand-written backward passes, faster; tests check they agree) or
+        "compiled" (that step through torch.compile; equal up to rounding).
         """
         if self.cfg.backward in ("fused", "compiled"):
             with torch.no_grad():
