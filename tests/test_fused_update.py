@@ -14,7 +14,8 @@ import torch
 from swarmctl.config import Config, ConfigError, SacConfig
 from swarmctl.configfile import config_from_dict, to_toml
 from swarmctl.learner.batch import RoleBatch
-from swarmctl.learner.fused import _bmm, adam_step, mlp_backward, mlp_forward, stack_backward, stack_forward
+from swarmctl.learner.adam import AdamState, adam_corrections, adam_elementwise, adam_fused, adam_step, adam_tensors
+from swarmctl.learner.fused import _bmm, _members, mlp_backward, mlp_forward, stack_backward, stack_forward
 from swarmctl.learner.nets import StackedMLP
 from swarmctl.learner.sac import SacLearner, SacStats
 from tests.helpers import D
@@ -128,6 +129,53 @@ def test_adam_step_is_adams_own_step():
     for k in sp["state"]:
         for name in ("step", "exp_avg", "exp_avg_sq"):
             assert torch.equal(sp["state"][k][name], sq["state"][k][name])
+
+
+def test_adam_elementwise_with_precomputed_corrections_is_adams_step():
+    """The compiled step's Adam: element-wise, with this step's bias corrections computed once
+    outside the graph (`adam_corrections`), or inside it from the step counts."""
+    torch.manual_seed(1)
+    ps = [torch.nn.Parameter(torch.randn(3, 4)), torch.nn.Parameter(torch.randn(5))]
+    opts = [torch.optim.Adam([torch.nn.Parameter(p.detach().clone()) for p in ps], lr=3e-3, fused=True) for _ in range(3)]
+    for step in range(5):
+        g = [torch.randn_like(p) for p in ps]
+        (s0, h), (s1, _), (s2, _) = (adam_tensors(o) for o in opts)
+        corr = adam_corrections(s1, h)
+        assert float(corr[0]) == pytest.approx(3e-3 / (1 - 0.9 ** (step + 1)), rel=1e-6)
+        with torch.no_grad():
+            adam_fused(s0, h, [x.clone() for x in g])
+            adam_elementwise(AdamState(*s1[:4], corr=corr), h, [x.clone() for x in g])
+            adam_elementwise(s2, h, [x.clone() for x in g])
+        for a, b, c in zip(s0.params, s1.params, s2.params, strict=True):
+            torch.testing.assert_close(b, a, rtol=1e-6, atol=1e-7)
+            torch.testing.assert_close(c, a, rtol=1e-6, atol=1e-7)
+        assert float(s1.step[0]) == float(s0.step[0]) == step + 1
+
+
+@pytest.mark.parametrize("layer_norm", [True, False])
+def test_a_tape_restricted_to_some_members_backpropagates_as_their_own_pass(layer_norm):
+    """The update evaluates Q0 and Q1 of the fresh actions in one pass of the critic stack and
+    sends the actor's gradient through Q0's members of that tape (`fused._members`); it must
+    equal a pass of those members alone, bit for bit. (aten's CPU layer-norm backward ignores
+    the strides of its mean / rstd arguments: strided views there gave wrong gradients.)"""
+    net = StackedMLP(4, (9, 16, 16, 1), init_std=0.3, generator=torch.Generator().manual_seed(4), layer_norm=layer_norm)
+    x = torch.randn(2, 32, 9).repeat_interleave(2, dim=0)  # members 2r, 2r + 1 see the same rows
+    g_out = torch.randn(2, 32, 1)
+    even = slice(0, None, 2)
+    _, tape = mlp_forward(net, x)
+    _, g_x = mlp_backward(net, _members(tape, even), g_out, params=False, input_cols=slice(7, None))
+    _, tape_even = mlp_forward(net, x[even], members=even)
+    _, g_x_even = mlp_backward(net, tape_even, g_out, params=False, input_cols=slice(7, None))
+    assert torch.equal(g_x, g_x_even)
+    ws, bs = [w.detach()[even] for w in net.weights], [b.detach()[even] for b in net.biases]
+    x_leaf = x[even].clone().requires_grad_(True)  # against autograd as well
+    y = x_leaf
+    for i, (w, b) in enumerate(zip(ws, bs)):
+        y = torch.baddbmm(b, y, w)
+        if i < len(ws) - 1:
+            y = torch.relu(torch.nn.functional.layer_norm(y, y.shape[-1:]) if layer_norm else y)
+    y.backward(g_out)
+    torch.testing.assert_close(g_x, x_leaf.grad[..., 7:], rtol=1e-5, atol=1e-6)
 
 
 def test_the_compiled_update_is_the_fused_one_and_shares_its_checkpoints():

@@ -42,12 +42,21 @@ class RoleBatch(NamedTuple):
 
 
 def ego_order(k: np.ndarray, n_uavs: int) -> np.ndarray:
-    """(B, N) UAV index order putting the leader first and wingman k[b] second."""
-    b = k.shape[0]
-    key = np.broadcast_to(np.arange(n_uavs) + 2, (b, n_uavs)).copy()
-    key[:, 0] = 0
-    key[np.arange(b), k] = 1
-    return np.argsort(key, axis=1, kind="stable")
+    """(B, N) UAV index order putting the leader first and wingman k[b] second (the other
+    wingmen follow in their own order)."""
+    order = np.empty((k.shape[0], n_uavs), dtype=np.int64)
+    order[:, 0] = 0
+    order[:, 1] = k
+    others = np.arange(1, n_uavs - 1)
+    order[:, 2:] = others + (others >= k[:, None])  # wingmen 1..N-1 without k
+    return order
+
+
+def _stack(leader: np.ndarray, wing: np.ndarray) -> torch.Tensor:
+    """(2, ...) float32 tensor of the two roles' arrays (one copy each, no np.stack)."""
+    out = np.empty((2,) + leader.shape, dtype=np.float32)
+    out[0], out[1] = leader, wing
+    return torch.from_numpy(out)
 
 
 def role_batch(sample: ReplaySample, rng: np.random.Generator, discount: np.ndarray | None = None) -> RoleBatch:
@@ -59,27 +68,19 @@ def role_batch(sample: ReplaySample, rng: np.random.Generator, discount: np.ndar
     scores = rng.random(valid_w.shape) + valid_w
     k = 1 + np.argmax(scores, axis=1)
     rows = np.arange(bsz)
-    order = ego_order(k, n_uavs)
-    take = lambda a: np.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)  # noqa: E731
-
-    def stack(leader: np.ndarray, wing: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.stack([leader, wing]).astype(np.float32, copy=False))
-
-    state = stack(sample.obs.reshape(bsz, -1), take(sample.obs).reshape(bsz, -1))
-    next_state = stack(sample.next_obs.reshape(bsz, -1), take(sample.next_obs).reshape(bsz, -1))
-    all_action = stack(sample.action.reshape(bsz, -1), take(sample.action).reshape(bsz, -1))
+    ego = (rows[:, None], ego_order(k, n_uavs))  # a[ego]: (B, N, ...) in ego order
     done_rows = sample.terminated  # the env never marks a time-limit truncation as terminated
     return RoleBatch(
-        state=state,
-        obs=stack(sample.obs[:, 0], sample.obs[rows, k]),
-        action=stack(sample.action[:, 0], sample.action[rows, k]),
-        all_action=all_action,
-        reward=stack(sample.reward[:, 0], sample.reward[rows, k]),
-        next_state=next_state,
-        next_obs=stack(sample.next_obs[:, 0], sample.next_obs[rows, k]),
-        done=stack(done_rows[:, 0], done_rows[rows, k]),
-        weight=stack(sample.valid[:, 0], sample.valid[rows, k]),
-        discount=None if discount is None else stack(discount, discount),
+        state=_stack(sample.obs.reshape(bsz, -1), sample.obs[ego].reshape(bsz, -1)),
+        obs=_stack(sample.obs[:, 0], sample.obs[rows, k]),
+        action=_stack(sample.action[:, 0], sample.action[rows, k]),
+        all_action=_stack(sample.action.reshape(bsz, -1), sample.action[ego].reshape(bsz, -1)),
+        reward=_stack(sample.reward[:, 0], sample.reward[rows, k]),
+        next_state=_stack(sample.next_obs.reshape(bsz, -1), sample.next_obs[ego].reshape(bsz, -1)),
+        next_obs=_stack(sample.next_obs[:, 0], sample.next_obs[rows, k]),
+        done=_stack(done_rows[:, 0], done_rows[rows, k]),
+        weight=_stack(sample.valid[:, 0], sample.valid[rows, k]),
+        discount=None if discount is None else _stack(discount, discount),
     )
 
 

@@ -4,7 +4,7 @@
 equation per line. This module computes the same gradients with explicit batched matrix
 products (`stack_forward` keeps what each layer's backward needs; `stack_backward` walks
 it back; `mlp_forward` / `mlp_backward` do the same for a `StackedMLP`), calls Adam's fused
-kernel directly (`adam_fused`) and skips the gradients nobody uses
+kernel directly (`swarmctl.learner.adam.adam_fused`) and skips the gradients nobody uses
 (the critics' in the actor's loss, Q1's in it, the inputs' except the action columns). The
 arithmetic is the reference's; what goes is autograd's graph bookkeeping, Adam's Python
 step and some allocations: about 1.2x faster on this 2-core CPU, where the products
@@ -14,19 +14,22 @@ checks the gradients one by one and the parameters after several updates. Select
 `sac.backward = "fused"` (the default).
 
 The step itself (`sac_step`) is a pure function of tensors, so `sac.backward = "compiled"`
-runs the same equations through `torch.compile` (inductor's C++ kernels fuse the element-wise
-work between the products; Adam is then written element-wise, `adam_elementwise`, because
-Adam's fused kernel cannot be traced). Its arithmetic is the same up to float rounding (not
-bit for bit: inductor orders sums its own way); it compiles once per process and shape (about
-30 s the first time on this machine, a few seconds from inductor's on-disk cache).
+runs the same equations through `torch.compile` (inductor's C++ kernels and C++ wrapper fuse
+the element-wise work between the products; Adam is then written element-wise,
+`adam_elementwise`, with its bias corrections computed once per step outside the graph,
+because Adam's fused kernel cannot be traced). Its arithmetic is the same up to float rounding (not
+bit for bit: inductor orders sums its own way); it compiles once per process and
+configuration (`compiled_step`; about 30 s the first time on this machine, a few seconds
+from inductor's on-disk cache).
 """
 from __future__ import annotations
 
 import functools
-from typing import TYPE_CHECKING, Callable, NamedTuple
+from typing import TYPE_CHECKING, Callable, Hashable, NamedTuple
 
 import torch
 
+from swarmctl.learner.adam import AdamHyper, AdamState, adam_corrections, adam_elementwise, adam_fused, adam_tensors
 from swarmctl.learner.batch import RoleBatch
 from swarmctl.learner.nets import LOG_STD_MAX, LOG_STD_MIN, StackedMLP, squashed_gaussian
 
@@ -133,84 +136,9 @@ def mlp_backward(
     return stack_backward(tape, grad, layer_norm=net.layer_norm, params=params, input_cols=input_cols)
 
 
-class AdamState(NamedTuple):
-    """One optimiser's tensors, in its parameters' order (updated in place): the parameters,
-    their exp_avg and exp_avg_sq (shaped like them) and step counts (0-d float32)."""
-
-    params: list[torch.Tensor]
-    exp_avg: list[torch.Tensor]
-    exp_avg_sq: list[torch.Tensor]
-    step: list[torch.Tensor]
-
-
-class AdamHyper(NamedTuple):
-    """One optimiser's constants (its param group's lr, betas, eps and weight decay)."""
-
-    lr: float
-    beta1: float
-    beta2: float
-    eps: float
-    weight_decay: float
-
-
-def adam_tensors(opt: torch.optim.Optimizer) -> tuple[AdamState, AdamHyper]:
-    """The state of a one-group fused `torch.optim.Adam`, created as Adam's first step creates
-    it when it does not exist yet (zeros, step 0), so `opt.state_dict()` stays Adam's own."""
-    (group,) = opt.param_groups
-    if not group["fused"] or group["amsgrad"] or group["maximize"] or group["decoupled_weight_decay"]:
-        raise ValueError("the fused update runs plain fused Adam only")
-    params = group["params"]
-    for p in params:
-        if not opt.state.get(p):
-            opt.state[p] = {
-                "step": torch.zeros((), dtype=torch.float32),
-                "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
-                "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
-            }
-    states = [opt.state[p] for p in params]
-    state = AdamState(params, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [s["step"] for s in states])
-    beta1, beta2 = group["betas"]
-    return state, AdamHyper(group["lr"], beta1, beta2, group["eps"], group["weight_decay"])
-
-
-def adam_fused(s: AdamState, h: AdamHyper, grads: list[torch.Tensor]) -> None:
-    """Adam's step with Adam's own kernel (`torch._fused_adam_`): the result of `opt.step()`.
-    Parameters that require grad also get their `.grad` (what tests read)."""
-    for p, g in zip(s.params, grads):
-        if p.requires_grad:
-            p.grad = g
-    torch._foreach_add_(s.step, 1)
-    torch._fused_adam_(
-        s.params, grads, s.exp_avg, s.exp_avg_sq, [], s.step, amsgrad=False, lr=h.lr, beta1=h.beta1, beta2=h.beta2,
-        weight_decay=h.weight_decay, eps=h.eps, maximize=False, grad_scale=None, found_inf=None,
-    )
-
-
-def adam_elementwise(s: AdamState, h: AdamHyper, grads: list[torch.Tensor]) -> None:
-    """The same step as element-wise tensor arithmetic (for `torch.compile`); equal to
-    `adam_fused` up to float rounding. All steps of one optimiser are equal."""
-    torch._foreach_add_(s.step, 1)
-    step = s.step[0]
-    step_size = h.lr / (1.0 - h.beta1**step)  # lr / (1 - beta1^t)
-    bias2_sqrt = (1.0 - h.beta2**step).sqrt()  # sqrt(1 - beta2^t)
-    for p, g, m, v in zip(s.params, grads, s.exp_avg, s.exp_avg_sq):
-        if h.weight_decay:
-            g = g + h.weight_decay * p
-        m.lerp_(g, 1.0 - h.beta1)  # m <- beta1 m + (1 - beta1) g
-        v.mul_(h.beta2).addcmul_(g, g, value=1.0 - h.beta2)  # v <- beta2 v + (1 - beta2) g^2
-        p.sub_(step_size * m / (v.sqrt() / bias2_sqrt + h.eps))  # p <- p - lr m_hat / (sqrt(v_hat) + eps)
-
-
-def adam_step(opt: torch.optim.Optimizer) -> None:
-    """`opt.step()` of a one-group fused `torch.optim.Adam` from its parameters' `.grad`,
-    without its Python bookkeeping (same kernel, same state)."""
-    state, hyper = adam_tensors(opt)
-    adam_fused(state, hyper, [p.grad for p in state.params])
-
-
 class Hyper(NamedTuple):
     """The step's constants: discount, per-role target entropy, critics' layer norm,
-    bfloat16 hidden-by-hidden products (`sac.bf16` with the compiled step), and the rates of
+    bfloat16 hidden-by-hidden products (`sac.bf16` with the compiled step), the rates of
     the target V's and the averaged actor's soft updates."""
 
     gamma: float
@@ -232,6 +160,15 @@ class Nets(NamedTuple):
     alpha: AdamState
     vf_target: list[torch.Tensor]
     actor_avg: list[torch.Tensor]
+
+
+def _members(tape: Tape, members: slice) -> Tape:
+    """The part of `tape` that belongs to the stack's `members`: views, but the layer-norm
+    statistics copied dense (aten's CPU `native_layer_norm_backward` reads mean and rstd as
+    contiguous arrays whatever their strides: with strided views it returns wrong gradients)."""
+    pick = lambda ts: [None if t is None else t[members] for t in ts]  # noqa: E731
+    dense = lambda ts: [None if t is None else t[members].contiguous() for t in ts]  # noqa: E731
+    return Tape(pick(tape.inputs), pick(tape.pre), dense(tape.mean), dense(tape.rstd), pick(tape.weights))
 
 
 def _split(params: list[torch.Tensor], members: slice = slice(None)) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
@@ -279,11 +216,12 @@ def sac_step(
     log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
     pi_action, log_pi = squashed_gaussian(mean, log_std, noise)  # (R, B, 2), (R, B): the reference's own
     std = log_std.exp()
-    # Q0 and Q1 of those actions with the critics just stepped (Q0 taped: the actor's loss needs it)
-    x_pi = torch.cat([b.state, pi_action], dim=-1)  # (R, B, S + 2)
-    q0_pi, q0_tape = stack_forward(*_split(nets.qf.params, slice(0, None, 2)), x_pi, layer_norm=ln, bf16=bf)  # members 2r: role r's Q0
-    q1_pi, _ = stack_forward(*_split(nets.qf.params, slice(1, None, 2)), x_pi, layer_norm=ln, bf16=bf)
-    q0_pi, q1_pi = q0_pi.squeeze(-1), q1_pi.squeeze(-1)  # (R, B)
+    # Q0 and Q1 of those actions with the critics just stepped, in one pass of the stack
+    # (members 2r, 2r + 1: role r's Q0, Q1); the actor's loss goes through Q0's members only
+    x_pi = torch.cat([b.state, pi_action], dim=-1).repeat_interleave(2, dim=0)  # (2R, B, S + 2)
+    q_pi, q_pi_tape = stack_forward(*_split(nets.qf.params), x_pi, layer_norm=ln, bf16=bf)
+    q0_pi, q1_pi = q_pi.view(R, 2, B).unbind(1)  # (R, B) each
+    q0_tape = _members(q_pi_tape, slice(0, None, 2))
 
     # Eq. (18): U_v = min_i Q_i(S, A) - alpha log pi(A|S); L_v = E[(V(S) - U_v)^2]
     u_v = torch.min(q0_pi, q1_pi) - alpha[:, None] * log_pi
@@ -320,15 +258,24 @@ def sac_step(
     return torch.stack([qf_loss, vf_loss, actor_loss, alpha_loss, log_alpha.detach().exp(), entropy, q_mean])
 
 
+COMPILE_OPTIONS = {"cpp_wrapper": True}  # inductor's C++ wrapper: less per-kernel Python (about 4 % of a step)
+
+
 @functools.cache
-def compiled_step() -> Callable[..., torch.Tensor]:
-    """`sac_step` with `adam_elementwise` through `torch.compile` (one per process; it
-    compiles again for every new shape of batch or network)."""
+def compiled_step(key: Hashable) -> Callable[..., torch.Tensor]:
+    """`sac_step` with `adam_elementwise` through `torch.compile`, one per key (the step's
+    constants and shapes, `fused_update`).
+
+    Each key's function gets a code object of its own: dynamo keeps its compiled graphs per
+    code object and checks their guards in turn on every call, so one shared function would
+    pay for every other configuration's guards in the same process. A key that misses
+    something only costs a recompile (the guards still decide)."""
 
     def step(nets: Nets, hyper: Hyper, opt_hyper: tuple[AdamHyper, ...], b: RoleBatch, noise: torch.Tensor) -> torch.Tensor:
         return sac_step(nets, hyper, opt_hyper, b, noise, adam_elementwise)
 
-    return torch.compile(step, fullgraph=True, dynamic=False)
+    step.__code__ = step.__code__.replace(co_name=f"sac_step_{compiled_step.cache_info().currsize}")
+    return torch.compile(step, fullgraph=True, dynamic=False, options=COMPILE_OPTIONS)
 
 
 def fused_update(learner: SacLearner, b: RoleBatch) -> torch.Tensor:
@@ -339,13 +286,14 @@ def fused_update(learner: SacLearner, b: RoleBatch) -> torch.Tensor:
     opts = [adam_tensors(o) for o in (learner.actor_opt, learner.qf_opt, learner.vf_opt, learner.alpha_opt)]
     noise = torch.randn(b.action.shape, generator=learner.gen)  # the actions' noise (R, B, 2)
     hyper = Hyper(
-        float(cfg.gamma), float(cfg.target_entropy), bool(cfg.critic_norm), bool(cfg.bf16), float(cfg.tau), float(cfg.policy_avg_tau)
+        float(cfg.gamma), float(cfg.target_entropy), bool(cfg.critic_norm), bool(cfg.bf16), float(cfg.tau), float(cfg.policy_avg_tau),
     )
     opt_hyper = tuple(h for _, h in opts)
     averaged = [] if learner.actor_avg is None else list(learner.actor_avg.parameters())
     if cfg.backward == "compiled":
-        detached = [AdamState(*([t.detach() for t in ts] for ts in s)) for s, _ in opts]
+        detached = [AdamState(*([t.detach() for t in ts] for ts in s[:4]), corr=adam_corrections(s, h)) for s, h in opts]
         nets = Nets(*detached, [p.detach() for p in learner.vf_target.parameters()], [p.detach() for p in averaged])
-        return compiled_step()(nets, hyper, opt_hyper, b, noise)
+        key = (hyper, opt_hyper, tuple(b.state.shape), tuple(b.obs.shape), b.discount is None, len(averaged))
+        return compiled_step(key)(nets, hyper, opt_hyper, b, noise)
     nets = Nets(*(s for s, _ in opts), list(learner.vf_target.parameters()), averaged)
     return sac_step(nets, hyper, opt_hyper, b, noise, adam_fused)
