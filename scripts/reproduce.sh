@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (a day on a 2-core machine: 13 groups x 5 seeds, some MADDPG runs fly to the timeouts)
+#   scripts/reproduce.sh                 # everything (a day on a 2-core machine: 15 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #
@@ -24,8 +24,10 @@ EVAL_SEED=${EVAL_SEED:-2026}
 # zones per training episode (masac-ca-mixed-s*, configs/mixed-density.toml). masac-ca+ (its
 # 16-value "relative-plus" observation) is trained with the defaults (masac-ca+-s*, session 10)
 # and with session 8's, i.e. Table 2's wingman P1 of -500 (masac-ca+-s8-s*); masac-ca-dtgo-s*
-# doubles the wingman's t_go weight (session 12). The baselines come twice: masac-s* and
-# maddpg-s* as trained before sessions 5-9 (one-step targets, the paper's observation, plain
+# doubles the wingman's t_go weight (session 12); masac-ca-compiled-s* are the defaults with
+# the update through torch.compile (`sac.backward = "compiled"`, session 14: the same update in
+# other rounding; its best seed is shipped as runs/reference/masac-ca-compiled). The
+# baselines come twice: masac-s* and maddpg-s* as trained before sessions 5-9 (one-step targets, the paper's observation, plain
 # critics, the live actor and Table 2's P1; BASELINE_SET="" trains them with the defaults), and
 # like for like with the defaults, masac-defaults-s* (session 10) and maddpg-defaults-s*
 # (session 12; `sac.backward` does not apply to MADDPG), which are the ones shipped as
@@ -51,6 +53,7 @@ for seed in $SEEDS; do
          "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER $AG"
          "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7 $AG"
          "masac-ca-dtgo masac-ca $seed --set reward.wingman.weights.dtgo=0.006"
+         "masac-ca-compiled masac-ca $seed --set sac.backward=compiled"
          "masac masac $seed $BASELINE_SET $AG" "masac-defaults masac $seed $AG" "maddpg maddpg $seed $BASELINE_SET"
          "maddpg-defaults maddpg $seed"
          "masac-ca+ masac-ca+ $seed --wingmen 2 $AG" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG")
