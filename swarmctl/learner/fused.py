@@ -286,7 +286,7 @@ def fused_update(learner: SacLearner, b: RoleBatch) -> torch.Tensor:
     opts = [adam_tensors(o) for o in (learner.actor_opt, learner.qf_opt, learner.vf_opt, learner.alpha_opt)]
     noise = torch.randn(b.action.shape, generator=learner.gen)  # the actions' noise (R, B, 2)
     hyper = Hyper(
-        float(cfg.gamma), float(cfg.target_entropy), bool(cfg.critic_norm), bool(cfg.bf16), float(cfg.tau), float(cfg.policy_avg_tau),
+        float(cfg.gamma), float(cfg.target_entropy), bool(cfg.critic_norm), bool(cfg.bf16), float(cfg.tau), float(cfg.policy_avg_tau)
     )
     opt_hyper = tuple(h for _, h in opts)
     averaged = [] if learner.actor_avg is None else list(learner.actor_avg.parameters())
