@@ -6,12 +6,14 @@
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #
 # Trainings run two at a time with one torch thread each (`--workers 0`: bit-reproducible for
-# a seed). Evaluation seeds (2026) were never used in any tuning (that used 12345).
+# a seed). Evaluation seeds (2026) were never used in any tuning (that used 12345); the seed
+# shipped per algorithm is picked on a third, validation seed (9001).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/repro}
 SEEDS=${SEEDS:-"0 1 2 3 4"}
 EVAL_SEED=${EVAL_SEED:-2026}
+VAL_SEED=${VAL_SEED:-9001}  # picks the seed to ship (scripts/results.py best_seed); never reported as a result
 # The defaults: 3-step targets (`sac.n_step = 3`, session 5), the goal and nearest zone in
 # the body frame and an averaged evaluation actor (`sac.policy_avg_tau = 0.001`), both session
 # 7, layer-normalised critics (`sac.critic_norm = true`, session 8), and the wingman's collision
@@ -71,6 +73,8 @@ for run in "$OUT"/*/; do
   swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label table4 --json > /dev/null
   swarmctl eval --run "$run" --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust --json > /dev/null
   swarmctl eval --run "$run" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label sweep --json > /dev/null
+  # the seed to ship is picked on these (session 15), so the reported rows above stay unbiased
+  swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation --json > /dev/null
 done
 
 # 3. Tables, figures, reference runs.

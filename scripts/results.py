@@ -6,7 +6,9 @@ Reads every `<algo>-s<seed>/run.h5` under the folder (and `random/`), takes its
 evaluations `table4` (1..5 wingmen), `robust` (10 obstacles, perturbed goal) and `sweep`
 (1..10 obstacles), and prints per algorithm the mean and standard deviation across seeds
 of MSR, FKR, J_T, J_S, J_C, J_CN and J_A, the wall time of each training, and the seed
-with the best mean MSR over the Table 4 rows (the one shipped as runs/reference/<algo>).
+with the best mean MSR over the rows of its `validation` evaluation (1..5 wingmen on eval
+seed 9001; Table 4's rows for groups evaluated before session 15), the one shipped as
+runs/reference/<algo>.
 """
 
 from __future__ import annotations
@@ -68,10 +70,14 @@ def fmt(stat, scale: float) -> str:
 
 
 def best_seed(runs: dict) -> int | None:
-    """The seed whose Table 4 rows have the highest mean MSR (ties: higher mean FKR)."""
+    """The seed whose rows of its `validation` evaluation (eval seed 9001, never reported) have
+    the highest mean MSR (ties: higher mean FKR), or, for a group with no validation
+    evaluations, of its Table 4 rows. Picking on the validation seed keeps the picked run's
+    Table 4 (seed 2026) an honest estimate of what the pick flies."""
+    label = "validation" if runs and all(r["evals"].get("validation") for r in runs.values()) else "table4"
     scored = []
     for seed, r in runs.items():
-        ev = r["evals"].get("table4")
+        ev = r["evals"].get(label)
         if ev:
             cells = ev["cells"]
             scored.append((np.mean([c["msr"] for c in cells]), np.mean([c["fkr"] for c in cells]), -seed, seed))
@@ -104,7 +110,7 @@ def markdown(data: dict) -> str:
         for seed, r in sorted(runs.items()):
             sl = "-" if r["success_last_100"] is None else f"{r['success_last_100']:.0%}"
             lines.append(f"| {algo} | {seed} | {r['episodes']} | {sl} | {r['wall_time']:.0f} |")
-    lines += ["", "Best seed per algorithm (mean Table 4 MSR): " + ", ".join(f"{a}: {best_seed(r)}" for a, r in data.items()), ""]
+    lines += ["", "Best seed per algorithm (mean MSR of its validation evaluation, eval seed 9001; of Table 4 where a group has none): " + ", ".join(f"{a}: {best_seed(r)}" for a, r in data.items()), ""]
     return "\n".join(lines)
 
 

@@ -2,7 +2,8 @@
 
     python scripts/ship_reference.py runs/repro
 
-The best seed is the one with the highest mean MSR over its Table 4 rows (scripts/results.py).
+The best seed is the one with the highest mean MSR over the rows of its validation evaluation
+(eval seed 9001, not the reported 2026; scripts/results.py `best_seed`).
 The baselines ship from their groups trained with the defaults (SHIP_AS: masac-defaults as
 `masac`, maddpg-defaults as `maddpg`, session 12), like for like with masac-ca.
 """

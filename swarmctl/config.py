@@ -315,6 +315,7 @@ class TrainConfig:
     updates_per_step: float = 1.0  # update-to-data ratio (Algorithm 1: one per env step)
     envs: int = 1  # sub-environments stepped together by one rollout (1: the paper's sequential loop)
     checkpoint_every: int = 50  # episodes between `latest` checkpoints
+    snapshot_every: int = 0  # > 0: episodes between policy snapshots checkpoints/snapshots/ep<N>.pt (evaluation only)
     maddpg_noise: float = 0.1  # std of MADDPG's Gaussian exploration noise (normalised actions)
     seed: int = 0
 
@@ -322,6 +323,7 @@ class TrainConfig:
         _check(self.algo in ALGOS, "algo", f"must be one of {ALGOS}, got {self.algo!r}")
         _check(self.envs >= 1, "envs", f"must be >= 1, got {self.envs}")
         _check(self.checkpoint_every >= 1, "checkpoint_every", f"must be >= 1, got {self.checkpoint_every}")
+        _check(self.snapshot_every >= 0, "snapshot_every", f"must be >= 0, got {self.snapshot_every}")
         _non_negative(self, "maddpg_noise")
         _check(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
         _check(self.replay_capacity >= 1, "replay_capacity", f"must be >= 1, got {self.replay_capacity}")

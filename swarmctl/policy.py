@@ -9,6 +9,7 @@ wingman actor.
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,26 +50,34 @@ class LoadedPolicy:
 
 
 def load_policy(run_dir: Path, which: str = "latest", *, averaged: bool = True) -> LoadedPolicy:
-    """The policy of run `run_dir` from checkpoint `which` (`latest` or `best`); averaged:
+    """The policy of run `run_dir` from checkpoint `which` (`latest`, `best` or a snapshot
+    `ep<N>`, the policy after N episodes, see `snapshots`); averaged:
     fly the Polyak-averaged actor where the run kept one (`sac.policy_avg_tau` > 0), else the
-    live actor (a policy-only reference copy holds one actor either way).
+    live actor (a policy-only copy, a reference or a snapshot, holds one actor either way).
 
     SwarmctlError (one line) if the folder, run or checkpoint is missing or damaged."""
     from swarmctl.store.checkpoints import load_checkpoint
     from swarmctl.training import make_learner
 
-    if which not in CHECKPOINTS:
-        raise SwarmctlError(f"--checkpoint must be one of {', '.join(CHECKPOINTS)}, got {which!r}")
+    snap = re.fullmatch(r"ep(\d+)", which)
+    if which not in CHECKPOINTS and snap is None:
+        raise SwarmctlError(f"--checkpoint must be one of {', '.join(CHECKPOINTS)} or a snapshot ep<N>, got {which!r}")
     if not run_dir.is_dir():
         raise SwarmctlError(f"run folder {run_dir} does not exist")
     path = run_dir / "checkpoints" / f"{which}.pt"
+    if snap is not None:
+        path = run_dir / "checkpoints" / "snapshots" / f"ep{int(snap.group(1)):05d}.pt"
+        if not path.is_file():
+            have = snapshots(run_dir)
+            raise SwarmctlError(f"{run_dir} has no snapshot {which} (" + (f"it has {len(have)}, ep{have[0]}..ep{have[-1]})" if have
+                                else "it has none: train with --set train.snapshot_every=N)"))
     if not path.is_file():
         raise SwarmctlError(f"{run_dir} has no checkpoint ({path.name} missing)")
     ck = load_checkpoint(path)
     try:
         cfg = config_from_dict(tomllib.loads(ck["meta"]["config_toml"]))
         learner = make_learner(cfg, int(ck["meta"]["n_uavs"]))
-        if learner is not None and ck["meta"].get("policy_only"):  # a shipped reference copy
+        if learner is not None and ck["meta"].get("policy_only"):  # a reference copy or a snapshot
             learner.load_policy_state({k: v.numpy() for k, v in ck["policy"].items()})
         elif learner is not None:
             learner.load_state_dict(ck["learner"])
@@ -77,6 +86,14 @@ def load_policy(run_dir: Path, which: str = "latest", *, averaged: bool = True) 
     except (KeyError, RuntimeError, tomllib.TOMLDecodeError, ValueError) as err:
         raise SwarmctlError(f"checkpoint {path} does not match its config ({type(err).__name__})") from None
     return LoadedPolicy(cfg, learner, str(path), int(ck["counters"]["episodes"]))
+
+
+def snapshots(run_dir: Path) -> list[int]:
+    """The episode counts of run `run_dir`'s policy snapshots (checkpoints/snapshots/ep<N>.pt,
+    `train.snapshot_every`), ascending; [] if none."""
+    folder = run_dir / "checkpoints" / "snapshots"
+    found = (re.fullmatch(r"ep(\d+)\.pt", p.name) for p in folder.glob("ep*.pt")) if folder.is_dir() else ()
+    return sorted(int(m.group(1)) for m in found if m)
 
 
 def random_policy(cfg: Config | None = None) -> LoadedPolicy:

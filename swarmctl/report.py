@@ -16,6 +16,7 @@ import numpy as np
 
 from swarmctl.config import SAC_ALGOS, config_from_dict
 from swarmctl.errors import SwarmctlError
+from swarmctl.policy import snapshots
 from swarmctl.store.evalstore import load_evals
 from swarmctl.store.runfile import RunFile, read_run
 
@@ -58,6 +59,7 @@ def inspect_run(path: Path, *, bins: int = 10) -> dict:
     h5 = run_file_path(path)
     info = read_run(h5, lambda run: _gather(run, h5, bins))
     info["checkpoints"] = _checkpoints(h5.parent / "checkpoints")
+    info["snapshots"] = snapshots(h5.parent)
     return info
 
 

@@ -287,6 +287,8 @@ class Trainer:
         self._stats_sum, self._stats_n = {}, 0
         if self.episodes % t.checkpoint_every < len(rec) or self.episodes >= t.episodes:
             self.checkpoint_now()
+        if t.snapshot_every and self.learner is not None and self.episodes % t.snapshot_every < len(rec):
+            self.snapshot_now()
         if self._on_episode is not None:
             self._on_episode(self._progress(time.perf_counter() - self._start, extra() if extra else {}))
         return len(rec)
@@ -313,6 +315,15 @@ class Trainer:
         if len(self.recent) >= min(100, self.cfg.train.episodes) and rate >= self.best:
             self.best = rate
             self._checkpoint("best", wall)
+
+    def snapshot_now(self) -> None:
+        """Write checkpoints/snapshots/ep<episodes, 5 digits>.pt: the evaluated policy now (the
+        averaged actor where there is one), policy-only; `swarmctl eval --checkpoint ep<N>`."""
+        from swarmctl.store.reference import save_policy_only
+
+        counters = {"episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates}
+        path = self.run_dir / "checkpoints" / "snapshots" / f"ep{self.episodes:05d}.pt"
+        save_policy_only(path, self.meta, counters, self.learner.policy_state(averaged=True))
 
     def policy(self, obs: np.ndarray) -> np.ndarray:
         """The acting policy, timed (its time counts as inference, not env)."""

@@ -30,7 +30,7 @@ def cli(*args):
 def run_dir(tmp_path_factory) -> Path:
     run = tmp_path_factory.mktemp("runs") / "masac-ca"
     sets = [x for s in SMALL for x in ("--set", s)]
-    result = cli("train", "--episodes", "4", "--run", str(run), *sets)
+    result = cli("train", "--episodes", "4", "--run", str(run), *sets, "--set", "train.snapshot_every=2")
     assert result.exit_code == 0, result.output
     return run
 
@@ -93,6 +93,7 @@ BAD_EVAL = [
     (("--episodes", "0"), "--episodes"),
     (("--scenario", "moon"), "--scenario"),
     (("--checkpoint", "oldest"), "--checkpoint"),
+    (("--checkpoint", "ep3"), "no snapshot ep3 (it has 2, ep2..ep4)"),
 ]
 
 
@@ -113,6 +114,22 @@ def test_eval_and_export_refuse_missing_runs(tmp_path):
     assert result.exit_code == 2 and "no checkpoint" in result.output
     result = cli("export", "--run", str(tmp_path / "empty"), "--out", str(tmp_path / "o"))
     assert result.exit_code == 2 and "no checkpoint" in result.output
+
+
+def test_policy_snapshots_evaluate_and_export(run_dir, tmp_path):
+    from swarmctl.policy import snapshots
+
+    assert snapshots(run_dir) == [2, 4]
+    args = ("--episodes", "10", "--obstacles", "2", "--dt", "0.5", "--label", "snap")
+    assert eval_json("--run", str(run_dir), "--checkpoint", "ep4", *args) == eval_json("--run", str(run_dir), *args)
+    obs = np.random.default_rng(0).normal(size=(8, 2, D)).astype(np.float32)
+    at = {which: load_policy(run_dir, which).act(obs) for which in ("ep2", "ep00004", "latest")}
+    assert np.array_equal(at["ep00004"], at["latest"])  # the averaged actor after 4 episodes, as latest flies it
+    assert not np.allclose(at["ep2"], at["latest"])  # two episodes of updates earlier
+    assert load_policy(run_dir, "ep2").episodes_trained == 2
+    assert cli("export", "--run", str(run_dir), "--checkpoint", "ep2", "--format", "onnx", "--out", str(tmp_path / "o")).exit_code == 0
+    result = cli("inspect", str(run_dir), "--json")
+    assert json.loads(result.stdout)["snapshots"] == [2, 4]
 
 
 def _reference_actions(run_dir: Path, obs: np.ndarray) -> dict[str, np.ndarray]:

@@ -86,3 +86,19 @@ def test_evaluate_checkpoint_script_accounts_for_every_failed_wingman():
     assert f["of"] == 3 * (o["success"] + o["wingmen_late"])
     failed = f["early"] + f["late"] + f["missed"] + f["lost"]
     assert o["wingmen_late"] <= failed <= 3 * o["wingmen_late"]
+
+
+def test_results_best_seed_picks_on_the_validation_evaluation():
+    from results import best_seed
+
+    def run(table4, validation=None):
+        evals = {"table4": {"cells": [{"msr": m, "fkr": 0.0} for m in table4]}}
+        if validation is not None:
+            evals["validation"] = {"cells": [{"msr": m, "fkr": 0.0} for m in validation]}
+        return {"evals": evals}
+
+    # seed 1 is best on the reported seed, seed 0 on the validation seed: the pick is seed 0
+    assert best_seed({0: run([0.90, 0.90], [0.97, 0.95]), 1: run([0.99, 0.98], [0.93, 0.94])}) == 0
+    # a group without validation evaluations everywhere falls back to Table 4
+    assert best_seed({0: run([0.90, 0.90], [0.97, 0.95]), 1: run([0.99, 0.98])}) == 1
+    assert best_seed({}) is None

@@ -26,7 +26,7 @@ def eval_(
     seed: int = typer.Option(12345, "--seed", help="Seed of the evaluation episodes."),
     scenario: Optional[str] = typer.Option(None, "--scenario", help="paper or random (default: the run's)."),
     perturb_goal: bool = typer.Option(False, "--perturb-goal", help="Perturb the goal in frames 80-180 (robustness test)."),
-    checkpoint: str = typer.Option("latest", "--checkpoint", help="latest or best."),
+    checkpoint: str = typer.Option("latest", "--checkpoint", help="latest, best, or a snapshot ep<N> (train.snapshot_every)."),
     workers: int = typer.Option(0, "--workers", help="Ray workers to spread the episodes over (0: this process)."),
     label: Optional[str] = typer.Option(None, "--label", help="Name under /eval in run.h5 (default from the options)."),
     as_json: bool = typer.Option(False, "--json", help="Print the results as a JSON list."),

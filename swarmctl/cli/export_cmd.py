@@ -15,7 +15,7 @@ def export(
     run: Path = typer.Option(..., "--run", help="Run folder whose policy to export."),
     fmt: str = typer.Option("onnx", "--format", help="onnx, torchscript or safetensors."),
     out: Path = typer.Option(..., "--out", help="Folder for leader.*, wingman.* and policy.json."),
-    checkpoint: str = typer.Option("latest", "--checkpoint", help="latest or best."),
+    checkpoint: str = typer.Option("latest", "--checkpoint", help="latest, best, or a snapshot ep<N> (train.snapshot_every)."),
 ) -> None:
     """Export the deterministic actors (obs [batch, 10] -> action [batch, 2] in [-1, 1])."""
     from swarmctl.export import FORMATS, TOLERANCE, export_policy

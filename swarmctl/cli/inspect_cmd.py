@@ -76,6 +76,9 @@ def render(info: dict, console: Console) -> None:
             else:
                 t.add_row(ck["name"], "damaged", ck["error"], f"{ck['bytes'] / 1e6:.1f} MB")
         console.print(t)
+    snaps = info.get("snapshots") or []
+    if snaps:
+        console.print(f"policy snapshots: {len(snaps)}, ep{snaps[0]} .. ep{snaps[-1]} (swarmctl eval --checkpoint ep<N>)")
     for rs in info["restarts"]:
         console.print(f"restart: worker {rs['worker']} at episode {rs['episode']}: {rs['reason']}")
     for label, ev in info["evals"].items():

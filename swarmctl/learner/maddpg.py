@@ -118,8 +118,9 @@ class MaddpgLearner:
             "updates": torch.tensor(self.updates),
         }
 
-    def policy_state(self) -> dict[str, np.ndarray]:
-        """The actors' weights as numpy arrays: what rollout workers need to act (a broadcast)."""
+    def policy_state(self, *, averaged: bool = False) -> dict[str, np.ndarray]:
+        """The actors' weights as numpy arrays: what rollout workers need to act (a broadcast).
+        averaged: ignored (MADDPG keeps no averaged actor)."""
         return export_weights(self.actor)
 
     def use_averaged_actor(self) -> None:

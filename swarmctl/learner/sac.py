@@ -192,9 +192,10 @@ class SacLearner:
             "updates": torch.tensor(self.updates),
         } | ({"actor_avg": self.actor_avg.state_dict()} if self.actor_avg is not None else {})
 
-    def policy_state(self) -> dict[str, np.ndarray]:
-        """The actors' weights as numpy arrays: what rollout workers need to act (a broadcast)."""
-        return export_weights(self.actor)
+    def policy_state(self, *, averaged: bool = False) -> dict[str, np.ndarray]:
+        """The actors' weights as numpy arrays: what rollout workers need to act (a broadcast).
+        averaged: the Polyak-averaged actor instead, where there is one (the evaluated policy)."""
+        return export_weights(self.actor_avg if averaged and self.actor_avg is not None else self.actor)
 
     def use_averaged_actor(self) -> None:
         """For evaluation and export: the actor becomes the Polyak-averaged one (a no-op when

@@ -13,6 +13,7 @@ import shutil
 from pathlib import Path
 
 import h5py
+import numpy as np
 import torch
 
 from swarmctl.errors import SwarmctlError
@@ -37,14 +38,20 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest") -> None:
                 _copy_compressed(src[name], dst.create_group(name))
     if (run_dir / "config.toml").exists():
         shutil.copy2(run_dir / "config.toml", out / "config.toml")
-    state = policy.policy_state() or {}
+    save_policy_only(out / "checkpoints" / "latest.pt", ck["meta"], ck["counters"], policy.policy_state() or {})
+
+
+def save_policy_only(path: Path, meta: dict, counters: dict, state: dict[str, np.ndarray]) -> None:
+    """Write a policy-only checkpoint to `path` (atomically): `meta` marked `policy_only`,
+    `counters` (at least `episodes` and `updates`) and the actors' weights `state` (the
+    learner's `policy_state()`: name -> float32 array). `load_policy` flies it."""
     payload = {
-        "meta": {**ck["meta"], "policy_only": True},
-        "counters": ck["counters"],
+        "meta": {**meta, "policy_only": True},
+        "counters": counters,
         "learner": {},
-        "policy": {k: torch.from_numpy(v) for k, v in state.items()},
+        "policy": {k: torch.from_numpy(np.array(v)) for k, v in state.items()},
     }
-    save_checkpoint(out / "checkpoints" / "latest.pt", payload)
+    save_checkpoint(path, payload)
 
 
 def _copy_compressed(src: h5py.Group, dst: h5py.Group) -> None:
