@@ -218,3 +218,42 @@ def test_shipped_reference_runs_evaluate(ref, tmp_path):
     shutil.copytree(REFERENCE / ref, copy)
     out = eval_json("--run", str(copy), "--episodes", "5", "--obstacles", "1", "--wingmen", "1,3")
     assert [c["wingmen"] for c in out] == [1, 3] and all(c["episodes"] == 5 for c in out)
+
+
+def test_pick_ranks_runs_on_the_validation_seed_and_copies_the_best(run_dir, tmp_path):
+    other = tmp_path / "other"
+    sets = [x for s in SMALL for x in ("--set", s)]
+    assert cli("train", "--episodes", "2", "--seed", "3", "--run", str(other), *sets).exit_code == 0
+    dest = tmp_path / "best"
+    result = cli("pick", str(run_dir), str(other), "--wingmen", "1,2", "--episodes", "6", "--copy", str(dest), "--json")
+    assert result.exit_code == 0, result.output
+    ranked = json.loads(result.stdout.strip().splitlines()[-1])
+    assert sorted(r["run"] for r in ranked) == sorted([str(run_dir), str(other)])
+    assert ranked[0]["score"] >= ranked[1]["score"] and all(len(r["msr"]) == 2 for r in ranked)
+    for r in ranked:  # the same numbers `swarmctl eval` gives on seed 9001, stored under /eval/validation
+        msr = [c["msr"] for c in eval_json("--run", r["run"], "--wingmen", "1,2", "--episodes", "6", "--seed", "9001", "--label", "check")]
+        assert msr == r["msr"] and abs(r["score"] - np.mean(msr)) < 1e-12
+        with h5py.File(Path(r["run"]) / "run.h5", "r") as f:
+            assert f["eval/validation"].attrs["seed"] == 9001
+    with h5py.File(dest / "run.h5", "r") as f:
+        assert "replay" not in f
+    best = Path(ranked[0]["run"])
+    obs = np.random.default_rng(1).normal(size=(4, 2, D)).astype(np.float32)
+    assert np.array_equal(load_policy(dest).act(obs), load_policy(best).act(obs))
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("--episodes", "0"), "--episodes"),
+    (("--wingmen", "0"), "--wingmen"),
+    (("--label", "a/b"), "--label"),
+    (("--copy", "{run}"), "already exists"),
+    (("{run}",), "given twice"),
+    (("{missing}",), "does not exist"),
+])
+def test_pick_bad_input_is_one_line_and_changes_nothing(run_dir, tmp_path, args, needle):
+    before = tree_digest(run_dir)
+    args = [a.format(run=run_dir, missing=tmp_path / "nope") for a in args]
+    result = cli("pick", str(run_dir), *args)
+    assert result.exit_code == 2 and needle in result.output, result.output
+    assert len([line for line in result.output.splitlines() if line.startswith("error:")]) == 1
+    assert tree_digest(run_dir) == before

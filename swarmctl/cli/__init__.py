@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from swarmctl import __version__
-from swarmctl.cli import compare_cmd, config_cmd, eval_cmd, export_cmd, inspect_cmd, plot_cmd, train_cmd
+from swarmctl.cli import compare_cmd, config_cmd, eval_cmd, export_cmd, inspect_cmd, pick_cmd, plot_cmd, train_cmd
 
 app = typer.Typer(
     name="swarmctl",
@@ -20,6 +20,7 @@ app.command("export")(export_cmd.export)
 app.command("inspect")(inspect_cmd.inspect)
 app.command("plot")(plot_cmd.plot)
 app.command("compare")(compare_cmd.compare)
+app.command("pick")(pick_cmd.pick)
 app.command("config")(config_cmd.config)
 
 

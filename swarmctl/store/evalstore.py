@@ -30,12 +30,17 @@ def cell_name(wingmen: int, obstacles: int) -> str:
     return f"w{wingmen}-o{obstacles}"
 
 
+def check_label(label: str) -> None:
+    """SwarmctlError unless `label` can name an evaluation (non-empty, no '/', no leading '.')."""
+    if not label or "/" in label or label.startswith("."):
+        raise SwarmctlError(f"--label {label!r}: must be a non-empty name without '/'")
+
+
 def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> None:
     """Write (or replace) `/eval/<label>` of the run file at `path`."""
     from swarmctl.sweep import records_columns
 
-    if not label or "/" in label or label.startswith("."):
-        raise SwarmctlError(f"--label {label!r}: must be a non-empty name without '/'")
+    check_label(label)
     run = RunFile.open(path, mode="r+")
     try:
         group = run.f.require_group("eval")

@@ -1,0 +1,87 @@
+"""Picking the best of several trained runs on a validation seed (`swarmctl pick`).
+
+    ranked = rank_runs([Path("runs/fast-s0"), Path("runs/fast-s1")], seed=9001)
+    best = ranked[0]                  # Ranked(run, algo, episodes_trained, msr per wingmen count, score)
+
+One run's outcome is a wide draw (docs/learning.md, sessions 14-15), but its quality is a
+stable property of its policy: the mean MSR over Table 4's rows on one evaluation seed
+predicts it on another with correlation 0.99. So training a few seeds and keeping the best on
+a *validation* seed, one never used to report results, gives a better policy whose numbers on
+the reporting seed stay honest. The validation seed 9001 and the Table 4 protocol (1..5
+wingmen, 1 zone, dt 0.1 s, 100 episodes per row) are `scripts/reproduce.sh`'s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from swarmctl.errors import SwarmctlError
+
+VALIDATION_SEED = 9001  # never used to report a result
+VALIDATION_LABEL = "validation"
+
+
+@dataclass(frozen=True)
+class Ranked:
+    """One run's validation result. msr: (K,) success fraction per wingmen count in
+    `wingmen` order; fkr: (K,) formation-keeping fraction; score = mean msr."""
+
+    run: Path
+    algo: str
+    episodes_trained: int
+    wingmen: tuple[int, ...]
+    msr: tuple[float, ...]
+    fkr: tuple[float, ...]
+
+    @property
+    def score(self) -> float:
+        """Mean MSR over the wingmen counts (fraction in [0, 1]); ties go to the higher mean FKR."""
+        return float(np.mean(self.msr))
+
+
+def rank_runs(runs: list[Path], *, seed: int = VALIDATION_SEED, wingmen: list[int] | tuple[int, ...] = (1, 2, 3, 4, 5), episodes: int = 100,
+              dt: float = 0.1, label: str | None = VALIDATION_LABEL, on_run: Callable[[Ranked], None] | None = None) -> list[Ranked]:
+    """Evaluate each run's policy (`latest`, deterministic) with 1 zone on every wingmen count
+    (`episodes` episodes each, evaluation seed `seed`, step `dt` s), store it in the run's run.h5
+    under `label` (None: store nothing) and return the runs best first (by `Ranked.score`,
+    then mean FKR, then the order given). SwarmctlError (one line) for a run that cannot be
+    evaluated, before anything is stored."""
+    from swarmctl.policy import load_policy
+    from swarmctl.store.evalstore import check_label, save_eval
+    from swarmctl.store.runfile import RunFile
+    from swarmctl.sweep import evaluate_grid
+
+    if not runs:
+        raise SwarmctlError("give at least one run folder")
+    if len(set(map(Path.resolve, runs))) != len(runs):
+        raise SwarmctlError("a run folder is given twice")
+    if episodes < 1:
+        raise SwarmctlError(f"--episodes must be >= 1, got {episodes}")
+    if label is not None:
+        check_label(label)
+    policies = [load_policy(run) for run in runs]  # every run is checked before any work
+    for run, pol in zip(runs, policies):
+        if pol.learner is None:
+            raise SwarmctlError(f"{run} is the random policy: nothing to pick")
+        if label is not None:
+            RunFile.open(run / "run.h5", mode="r+").close()  # writable, not damaged
+    ranked = []
+    for run, pol in zip(runs, policies):
+        results = evaluate_grid(pol, [(k, 1) for k in wingmen], episodes=episodes, seed=seed, dt=dt, keep=0)
+        if label is not None:
+            attrs = {"policy": pol.algo, "checkpoint": "latest", "source": pol.source, "dt": dt, "seed": seed,
+                     "scenario": pol.cfg.env.scenario, "perturb_goal": False, "episodes": episodes,
+                     "episodes_trained": pol.episodes_trained}
+            save_eval(run / "run.h5", label, results, attrs)
+        summaries = [r.summary() for r in results]
+        r = Ranked(run, pol.algo, pol.episodes_trained, tuple(wingmen),
+                   tuple(s["msr"] for s in summaries), tuple(s["fkr"] for s in summaries))
+        ranked.append(r)
+        if on_run is not None:
+            on_run(r)
+    order = sorted(range(len(ranked)), key=lambda i: (-ranked[i].score, -float(np.mean(ranked[i].fkr)), i))
+    return [ranked[i] for i in order]
