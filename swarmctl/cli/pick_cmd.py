@@ -23,9 +23,11 @@ def pick(
     copy: Optional[Path] = typer.Option(None, "--copy", help="Copy the best run here as a small reference run (a new folder)."),
     as_json: bool = typer.Option(False, "--json", help="Print the ranking as a JSON list, best first."),
 ) -> None:
-    """Rank runs by their mean MSR over Table 4's rows on a validation seed (1 zone, dt 0.1 s),
-    best first; store each evaluation in its run.h5; optionally copy the best (docs/learning.md,
-    session 15: one run's outcome is a draw, the best of a few seeds is a better policy)."""
+    """Rank runs on a validation seed, best first, and optionally copy the best.
+
+    The score is the mean MSR over Table 4's rows (1 zone, dt 0.1 s); each evaluation is stored
+    in its run.h5 (docs/learning.md, session 15: one run's outcome is a draw, the best of a few
+    seeds on a validation seed is a better policy, honestly reported on another seed)."""
     from swarmctl.selection import rank_runs
     from swarmctl.sweep import parse_counts
 
