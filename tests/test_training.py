@@ -44,11 +44,17 @@ def assert_same_records(a: dict, b: dict) -> None:
 
 @pytest.mark.parametrize("algo", ["masac-ca", "maddpg"])
 def test_same_seed_gives_bit_identical_episode_records(tmp_path, algo):
-    for name in ("a", "b"):
-        Trainer.create(small_cfg(algo), tmp_path / name).run()
+    # run b also keeps policy snapshots: they read the weights and draw nothing, so the same records
+    Trainer.create(small_cfg(algo), tmp_path / "a").run()
+    Trainer.create(small_cfg(algo, 6, "train.snapshot_every=2"), tmp_path / "b").run()
     a, b = episodes_of(tmp_path / "a"), episodes_of(tmp_path / "b")
     assert_same_records(a, b)
     assert len(a["episode"]) == 6 and (a["updates"][-1] > 0)
+    from swarmctl.policy import load_policy, snapshots
+
+    assert snapshots(tmp_path / "a") == [] and snapshots(tmp_path / "b") == [2, 4, 6]
+    obs = np.random.default_rng(0).normal(size=(5, 2, D)).astype(np.float32)
+    assert np.array_equal(load_policy(tmp_path / "b", "ep6").act(obs), load_policy(tmp_path / "a").act(obs))
 
 
 def test_other_seed_differs(tmp_path):
