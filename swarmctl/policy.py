@@ -64,8 +64,9 @@ def load_policy(run_dir: Path, which: str = "latest", *, averaged: bool = True) 
         raise SwarmctlError(f"--checkpoint must be one of {', '.join(CHECKPOINTS)} or a snapshot ep<N>, got {which!r}")
     if not run_dir.is_dir():
         raise SwarmctlError(f"run folder {run_dir} does not exist")
-    path = run_dir / "checkpoints" / f"{which}.pt"
-    if snap is not None:
+    if snap is None:
+        path = run_dir / "checkpoints" / f"{which}.pt"
+    else:
         path = run_dir / "checkpoints" / "snapshots" / f"ep{int(snap.group(1)):05d}.pt"
         if not path.is_file():
             have = snapshots(run_dir)

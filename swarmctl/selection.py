@@ -51,8 +51,7 @@ def rank_runs(runs: list[Path], *, seed: int = VALIDATION_SEED, wingmen: list[in
     then mean FKR, then the order given). SwarmctlError (one line) for a run that cannot be
     evaluated, before anything is stored."""
     from swarmctl.policy import load_policy
-    from swarmctl.store.evalstore import check_label, save_eval
-    from swarmctl.store.runfile import RunFile
+    from swarmctl.store.evalstore import check_label, check_writable, eval_attrs, save_eval
     from swarmctl.sweep import evaluate_grid
 
     if not runs:
@@ -68,15 +67,12 @@ def rank_runs(runs: list[Path], *, seed: int = VALIDATION_SEED, wingmen: list[in
         if pol.learner is None:
             raise SwarmctlError(f"{run} is the random policy: nothing to pick")
         if label is not None:
-            RunFile.open(run / "run.h5", mode="r+").close()  # writable, not damaged
+            check_writable(run)
     ranked = []
     for run, pol in zip(runs, policies):
         results = evaluate_grid(pol, [(k, 1) for k in wingmen], episodes=episodes, seed=seed, dt=dt, keep=0)
         if label is not None:
-            attrs = {"policy": pol.algo, "checkpoint": "latest", "source": pol.source, "dt": dt, "seed": seed,
-                     "scenario": pol.cfg.env.scenario, "perturb_goal": False, "episodes": episodes,
-                     "episodes_trained": pol.episodes_trained}
-            save_eval(run / "run.h5", label, results, attrs)
+            save_eval(run / "run.h5", label, results, eval_attrs(pol, checkpoint="latest", dt=dt, seed=seed, episodes=episodes))
         summaries = [r.summary() for r in results]
         r = Ranked(run, pol.algo, pol.episodes_trained, tuple(wingmen),
                    tuple(s["msr"] for s in summaries), tuple(s["fkr"] for s in summaries))

@@ -53,7 +53,9 @@ def eval_(
         ms = parse_counts(obstacles, "--obstacles", minimum=0)
         cells = grid(ks, ms)
         if run is not None:
-            _check_writable(run)
+            from swarmctl.store.evalstore import check_writable
+
+            check_writable(run)
         pool = None
         if workers:
             from swarmctl.actors.pool import WorkerPool
@@ -73,12 +75,10 @@ def eval_(
             if pool is not None:
                 pool.shutdown(ray_too=True)
         if run is not None:
-            from swarmctl.store.evalstore import save_eval
+            from swarmctl.store.evalstore import eval_attrs, save_eval
 
             name = label or f"dt{dt:g}-{scenario or pol.cfg.env.scenario}-seed{seed}{'-perturb' if perturb_goal else ''}-{checkpoint}"
-            attrs = {"policy": pol.algo, "checkpoint": checkpoint, "source": pol.source, "dt": dt, "seed": seed,
-                     "scenario": scenario or pol.cfg.env.scenario, "perturb_goal": perturb_goal, "episodes": episodes,
-                     "episodes_trained": pol.episodes_trained}
+            attrs = eval_attrs(pol, checkpoint=checkpoint, dt=dt, seed=seed, episodes=episodes, scenario=scenario, perturb_goal=perturb_goal)
             save_eval(run / "run.h5", name, results, attrs)
     summaries = [r.summary() for r in results]
     if as_json:
@@ -101,9 +101,3 @@ def table_of(summaries: list[dict], title: str) -> Table:
         )
     return table
 
-
-def _check_writable(run: Path) -> None:
-    """Fail before any work if run.h5 cannot take the results (missing, damaged, locked, read-only)."""
-    from swarmctl.store.runfile import RunFile
-
-    RunFile.open(run / "run.h5", mode="r+").close()

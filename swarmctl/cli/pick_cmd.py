@@ -31,8 +31,6 @@ def pick(
     from swarmctl.selection import rank_runs
     from swarmctl.sweep import parse_counts
 
-    if episodes < 1:
-        fail(f"--episodes must be >= 1, got {episodes}")
     if copy is not None and copy.exists():
         fail(f"--copy {copy}: already exists (give a new folder)")
     console = Console(stderr=True)

@@ -36,6 +36,21 @@ def check_label(label: str) -> None:
         raise SwarmctlError(f"--label {label!r}: must be a non-empty name without '/'")
 
 
+def check_writable(run_dir: Path) -> None:
+    """Fail (SwarmctlError) before any work if run_dir's run.h5 cannot take results (missing,
+    damaged, locked, read-only)."""
+    RunFile.open(run_dir / "run.h5", mode="r+").close()
+
+
+def eval_attrs(policy, *, checkpoint: str, dt: float, seed: int, episodes: int, scenario: str | None = None,
+               perturb_goal: bool = False) -> dict[str, Any]:
+    """The attributes `/eval/<label>` records about an evaluation of `policy` (a
+    `swarmctl.policy.LoadedPolicy`): dt in s, the evaluation seed, episodes per cell."""
+    return {"policy": policy.algo, "checkpoint": checkpoint, "source": policy.source, "dt": dt, "seed": seed,
+            "scenario": scenario or policy.cfg.env.scenario, "perturb_goal": perturb_goal, "episodes": episodes,
+            "episodes_trained": policy.episodes_trained}
+
+
 def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> None:
     """Write (or replace) `/eval/<label>` of the run file at `path`."""
     from swarmctl.sweep import records_columns

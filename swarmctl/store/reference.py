@@ -49,7 +49,7 @@ def save_policy_only(path: Path, meta: dict, counters: dict, state: dict[str, np
         "meta": {**meta, "policy_only": True},
         "counters": counters,
         "learner": {},
-        "policy": {k: torch.from_numpy(np.array(v)) for k, v in state.items()},
+        "policy": {k: torch.from_numpy(v) for k, v in state.items()},
     }
     save_checkpoint(path, payload)
 
