@@ -11,7 +11,8 @@ window; `--repeats` windows per mode, interleaved (0, 1, 2, 0, 1, 2, ...) so tha
 noisy machine hits every mode alike; the MEDIAN is reported. `--workers 0` is the
 in-process loop of `swarmctl train --workers 0`; N >= 1 the Ray loop of `--workers N` on a
 local Ray started by the benchmark (`ray_startup_s`: `ray.init`; `workers_startup_s`: the
-actors up and ready).
+actors up and ready). Workers on the learner's node answer through shared memory
+(`transport` "shm"); `--set distributed.transport=ray` times Ray's own transport instead.
 
 * updates_per_s[N], env_steps_per_s[N]: medians over the windows;
 * learner_ratio[N] = updates_per_s[N] / updates_per_s[0]: the learner must not starve with
@@ -47,7 +48,8 @@ def window(n_workers: int, budget: float, warmup: float, sets: list[str], pool_c
 
             t0 = time.perf_counter()
             pool = WorkerPool(cfg, n_workers, address=address)
-            pool_cache.setdefault(n_workers, []).append({"ray": pool.startup_time, "workers": pool.spawn_time, "total": time.perf_counter() - t0})
+            pool_cache.setdefault(n_workers, []).append({"ray": pool.startup_time, "workers": pool.spawn_time, "total": time.perf_counter() - t0,
+                                                         "transport": pool.transport})
         marks: dict[str, tuple] = {}
         t_start = time.perf_counter()
 
@@ -117,6 +119,7 @@ def main() -> None:
         "policy_lag_mean": {str(n): statistics.median(r["lag"] for r in results[n]) for n in modes if n},
         "ray_startup_s": statistics.median(s["ray"] for v in startup.values() for s in v) if startup else None,
         "workers_startup_s": {str(n): statistics.median(s["workers"] for s in v) for n, v in startup.items()},
+        "transport": {str(n): sorted({s["transport"] for s in v}) for n, v in startup.items()},
         "runs": {str(n): results[n] for n in modes},
         "machine": machine,
     }

@@ -343,12 +343,14 @@ class DistributedConfig:
     cpus_per_worker: float = 1.0  # Ray CPUs reserved per worker
     max_restarts: int = 20  # worker restarts before training gives up
     start_timeout: float = 60.0  # s to wait for workers to start (cluster without room: an error)
+    transport: str = "auto"  # "auto": shared memory for workers on the learner's node, Ray's objects otherwise; "ray": always Ray's
 
     def __post_init__(self) -> None:
         for name in ("envs_per_worker", "fragment_steps", "broadcast_every", "max_policy_lag"):
             _check(getattr(self, name) >= 1, name, f"must be >= 1, got {getattr(self, name)}")
         _positive(self, "rate_tolerance", "cpus_per_worker", "start_timeout")
         _check(self.max_restarts >= 0, "max_restarts", f"must be >= 0, got {self.max_restarts}")
+        _check(self.transport in ("auto", "ray"), "transport", f"must be 'auto' or 'ray', got {self.transport!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -57,10 +57,13 @@ def distributed_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[]
         broadcast_next = since_broadcast + 1 >= d.broadcast_every
         return oldest is None or not broadcast_next or pool.version + 1 - oldest <= d.max_policy_lag
 
-    while tr.episodes < t.episodes and not should_stop():
-        for i in pool.idle():  # keep the workers busy, within the rate limit
+    def feed() -> None:  # keep the workers busy, within the rate limit
+        for i in pool.idle():
             if limiter.can_request((pool.in_flight() + 1) * frag):
                 pool.submit(i, explore=tr.exploring())
+
+    while tr.episodes < t.episodes and not should_stop():
+        feed()
         may_update = learn and limiter.can_update() and lag_allows_update()
         t0 = clock()
         results = pool.collect(timeout=0.0 if may_update else 1.0)
@@ -94,6 +97,8 @@ def distributed_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[]
             if learn and tr.replay.pending >= REPLAY_CHUNK:
                 tr.credit = limiter.owed
                 tr.checkpoint_now()  # commits the chunk and the state that goes with it
+        if results and tr.episodes < t.episodes:
+            feed()  # the workers step while the learner updates (the weights of before these updates)
         t2 = clock()
         tr.times["store"] += t2 - t1
         burst = 0

@@ -62,6 +62,7 @@ def test_distributed_benchmark_quick_prints_json_contract():
         assert set(out[key]) == {"0", "1", "2"} and all(v > 0 for v in out[key].values()), key
     assert out["learner_ratio"]["0"] == 1.0
     assert out["ray_startup_s"] > 0 and set(out["workers_startup_s"]) == {"1", "2"}
+    assert out["transport"] == {"1": ["shm"], "2": ["shm"]}  # a local Ray: shared memory
 
 
 def test_eval_benchmark_quick_prints_json_contract():

@@ -66,6 +66,7 @@ def test_configs_are_frozen():
         ("sac.gamma=1.5", "sac.gamma"),
         ("sac.n_step=0", "sac.n_step"),
         ("train.snapshot_every=-1", "train.snapshot_every"),
+        ("distributed.transport=pigeon", "distributed.transport"),
         ("reward.leader.collision_penalty=500", "reward.leader.collision_penalty"),
         ("reward.wingman.weights.goal=nan", "reward.wingman.weights.goal"),
         ("env.max_steps=1.5", "env.max_steps"),

@@ -37,12 +37,14 @@ def local_ray():
 def train(tmp_path, cfg, n_workers=2, on_episode=None, before=None):
     tr = Trainer.create(cfg, tmp_path / "run")
     pool = WorkerPool(cfg, n_workers)
+    transport, root = pool.transport, pool.shm_root
     try:
         if before is not None:
             before(pool)
         summary = tr.run(on_episode=(lambda p: on_episode(p, pool)) if on_episode else None, pool=pool)
     finally:
         pool.shutdown()
+    assert root is None or not root.exists()  # the shared-memory files are gone
     run = RunFile.open(tmp_path / "run" / "run.h5")
     try:
         groups = {g: {k: v[...] for k, v in run.f[g].items()} for g in ("episodes", "fragments", "restarts") if g in run.f}
@@ -50,6 +52,7 @@ def train(tmp_path, cfg, n_workers=2, on_episode=None, before=None):
         groups["committed"] = int(run.f["replay"].attrs["committed"])
     finally:
         run.close()
+    groups["transport"] = transport
     return summary, groups
 
 
@@ -70,8 +73,13 @@ def assert_consistent(g: dict, episodes: int) -> None:
     assert 0 <= before_learning < 32
 
 
-def test_two_workers_write_a_consistent_run(tmp_path):
-    summary, g = train(tmp_path, cfg_of(8))
+TRANSPORTS = [("auto", "shm"), ("ray", "ray")]  # (distributed.transport, what the local workers use)
+
+
+@pytest.mark.parametrize("transport,used", TRANSPORTS)
+def test_two_workers_write_a_consistent_run(tmp_path, transport, used):
+    summary, g = train(tmp_path, cfg_of(8, "masac-ca", f"distributed.transport={transport}"))
+    assert g["transport"] == used
     assert summary.episodes == 8
     assert_consistent(g, 8)
     frags = g["fragments"]
@@ -90,7 +98,8 @@ def test_policy_lag_bound_holds(tmp_path):
     assert g["fragments"]["version"].max() > 3
 
 
-def test_killed_workers_are_replaced_and_training_finishes(tmp_path):
+@pytest.mark.parametrize("transport,used", TRANSPORTS)
+def test_killed_workers_are_replaced_and_training_finishes(tmp_path, transport, used):
     killed = []
 
     def chaos(progress, pool):
@@ -101,7 +110,8 @@ def test_killed_workers_are_replaced_and_training_finishes(tmp_path):
             killed.append("SIGKILL")
             os.kill(pool.slots[1].pid, signal.SIGKILL)
 
-    summary, g = train(tmp_path, cfg_of(10), on_episode=chaos)
+    summary, g = train(tmp_path, cfg_of(10, "masac-ca", f"distributed.transport={transport}"), on_episode=chaos)
+    assert g["transport"] == used
     assert killed == ["ray.kill", "SIGKILL"]
     assert summary.episodes == 10
     assert_consistent(g, 10)
@@ -154,6 +164,40 @@ def test_parallel_evaluation_matches_in_process(tmp_path):
     assert not np.array_equal(here.steps, rand_here.steps)
 
 
+def test_workers_evaluate_between_fragments_and_serve_again(tmp_path):
+    """After training (the workers serving fragments through shared memory) the same pool
+    evaluates as in-process does, then answers fragment requests again."""
+    from dataclasses import replace
+
+    from swarmctl.evaluation import evaluate
+
+    cfg = cfg_of(3)
+    tr = Trainer.create(cfg, tmp_path / "run")
+    pool = WorkerPool(cfg, 2)
+    try:
+        assert pool.transport == "shm"
+        tr.run(pool=pool)
+        assert all(s.serving is not None for s in pool.slots)
+        while pool.in_flight():  # requests the training no longer needed
+            pool.collect(timeout=5.0)
+        env_cfg = replace(cfg.env, dt=0.5)
+        here = evaluate(lambda obs: tr.learner.act(obs, deterministic=True), env_cfg, cfg.reward, episodes=20, seed=5)
+        there = pool.evaluate(tr.learner.policy_state(), env_cfg, episodes=20, seed=5)
+        np.testing.assert_array_equal(here.steps, there.steps)
+        np.testing.assert_array_equal(here.outcome, there.outcome)
+        seqs = {s.index: s.req_seq for s in pool.slots}
+        for i in (0, 1):
+            pool.submit(i, explore=False)
+        got = []
+        while len(got) < 2:
+            got += pool.collect(timeout=5.0)
+        assert sorted(i for i, _ in got) == [0, 1]
+        assert all(not isinstance(f, str) and f.version == pool.version for _, f in got)
+        assert all(s.req_seq == seqs[s.index] + 1 for s in pool.slots)
+    finally:
+        pool.shutdown()
+
+
 def test_never_records_more_episodes_than_the_total(tmp_path):
     # 4 envs per worker and 10-step fragments: fragments often end several episodes at once
     summary, g = train(tmp_path, cfg_of(5, "masac-ca", "distributed.envs_per_worker=4", "env.max_steps=12"))
@@ -175,3 +219,34 @@ def test_n_step_chains_cross_interleaved_worker_fragments(tmp_path):
     assert (np.isclose(discount, 0.9**3)).mean() > 0.8
     one = tr.replay.sample_n_step(512, np.random.default_rng(0), n=3, gamma=0.9, window=1)[1]
     assert (np.isclose(one, 0.9**3)).mean() < (np.isclose(discount, 0.9**3)).mean()
+
+
+def test_both_transports_deliver_the_same_fragments(tmp_path):
+    """With the weights fixed (no updates: learning never starts), each worker's fragments are
+    a deterministic stream; shared memory and Ray's transport must deliver it bit for bit."""
+    import h5py
+
+    streams = {}
+    for transport in ("auto", "ray"):
+        cfg = cfg_of(6, "masac-ca", "train.learning_starts=100000", "sac.ou_episodes=1000", f"distributed.transport={transport}")
+        _, g = train(tmp_path / transport, cfg)
+        frags = g["fragments"]
+        with h5py.File(tmp_path / transport / "run" / "run.h5", "r") as f:
+            replay = {k: v[...] for k, v in f["replay"].items()}
+        ends = np.cumsum(frags["transitions"])
+        per_worker = {}
+        for w, seq, n, end, eps in zip(frags["worker"], frags["seq"], frags["transitions"], ends, frags["episodes"]):
+            assert frags["version"].max() == 1  # one broadcast, before the first request
+            per_worker.setdefault(int(w), []).append((int(seq), {k: v[end - n:end] for k, v in replay.items()}, int(eps)))
+        streams[g["transport"]] = per_worker
+    compared = 0
+    for w in (0, 1):
+        a, b = streams["shm"][w], streams["ray"][w]
+        k = min(len(a), len(b))  # how many fragments each worker sent depends on timing
+        assert k >= 2
+        compared += k
+        for (sa, ra, ea), (sb, rb, eb) in zip(a[:k], b[:k]):
+            assert sa == sb and ea == eb
+            for name in ra:
+                np.testing.assert_array_equal(ra[name], rb[name], err_msg=f"worker {w} fragment {sa} {name}")
+    assert compared >= 8

@@ -10,11 +10,17 @@
 A worker whose task fails (killed process, exception in its env) is replaced by
 `restart`, which starts a fresh actor (new seed, same slot) and hands it the newest weights
 with its first request.
+
+Transport: a worker on the learner's node (all of them on one machine) answers requests
+through shared memory (`swarmctl.actors.shm`: one long `serve` call, no Ray call per
+fragment); a worker elsewhere, or every worker with `distributed.transport = "ray"`, through
+Ray tasks and objects. The requests, replies and versions are the same either way.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import time
 from dataclasses import dataclass
@@ -72,10 +78,14 @@ class WorkerSlot:
     actor: object = None
     incarnation: int = 0
     pid: int = 0
-    busy: object = None  # the ObjectRef of the request in flight, if any
+    busy: object = None  # the request in flight, if any (its ObjectRef; True through shared memory)
     issued_version: int = -1
     steps: int = 0
     busy_time: float = 0.0
+    node: str = ""
+    channel: object = None  # a `shm.Channel` when the worker answers through shared memory
+    serving: object = None  # the ObjectRef of its `serve` call while that runs
+    req_seq: int = 0  # shared-memory requests posted so far
 
 
 class WorkerPool:
@@ -95,17 +105,42 @@ class WorkerPool:
         self.slots = [WorkerSlot(i) for i in range(n_workers)]
         self.version, self._weights, self._pending = 0, None, None
         self.restarts = 0
+        self.shm_root, self._board, self._board_version, self._ref_version = None, None, -1, -1
+        self._state, self._state_version, self._health_at = None, -1, 0.0
         t0 = time.perf_counter()
         for slot in self.slots:
             self._spawn(slot)
         self._await_ready(self.slots)
+        self._open_channels(d.transport)
         self.spawn_time = time.perf_counter() - t0
+
+    def _open_channels(self, transport: str) -> None:
+        """Shared-memory channels for the workers on this (the learner's) node."""
+        import ray
+
+        from swarmctl.actors import shm
+
+        here = ray.get_runtime_context().get_node_id()
+        local = [s for s in self.slots if s.node == here]
+        if transport != "auto" or not local or not shm.supported():
+            return
+        self.shm_root = shm.make_root()
+        layout = shm.fragment_layout(self.cfg)
+        for slot in local:
+            slot.channel = shm.Channel(self.shm_root, slot.index, layout, create=True)
+        self._done_fd = shm.open_fifo(self.shm_root / "done")
+
+    @property
+    def transport(self) -> str:
+        """"shm", "ray" or "mixed": how the workers' fragments reach the learner."""
+        kinds = {"shm" if s.channel is not None else "ray" for s in self.slots}
+        return kinds.pop() if len(kinds) == 1 else "mixed"
 
     # ------------------------------------------------------------------ lifecycle
 
     def _spawn(self, slot: WorkerSlot) -> None:
         slot.actor = self._cls.remote(cfg=self.cfg, worker=slot.index, incarnation=slot.incarnation)
-        slot.busy, slot.issued_version = None, -1
+        slot.busy, slot.issued_version, slot.serving = None, -1, None
 
     def _await_ready(self, slots: list[WorkerSlot]) -> None:
         import ray
@@ -120,7 +155,8 @@ class WorkerPool:
             )
         for slot, ref in zip(slots, refs):
             try:
-                slot.pid = int(ray.get(ref)["pid"])
+                info = ray.get(ref)
+                slot.pid, slot.node = int(info["pid"]), info["node"]
             except ray.exceptions.RayError as err:
                 raise SwarmctlError(f"worker {slot.index} failed to start: {str(err).splitlines()[0]}") from None
 
@@ -139,12 +175,23 @@ class WorkerPool:
         slot.incarnation += 1
         self._spawn(slot)
         self._await_ready([slot])
+        if slot.channel is not None and slot.node != ray.get_runtime_context().get_node_id():
+            slot.channel.close()  # restarted on another node: Ray's transport from now on
+            slot.channel = None
 
     def shutdown(self, *, ray_too: bool | None = None) -> None:
         """Kill the workers; then disconnect from (or stop the local) Ray if this pool started
         it (or if `ray_too`)."""
         import ray
 
+        if self.shm_root is not None:
+            for slot in self.slots:
+                if slot.channel is not None:
+                    slot.channel.stop()
+                    slot.channel.close()
+            os.close(self._done_fd)
+            shutil.rmtree(self.shm_root, ignore_errors=True)
+            self.shm_root = None
         if not ray.is_initialized():
             return
         for slot in self.slots:
@@ -159,19 +206,31 @@ class WorkerPool:
 
     def broadcast(self, policy_state: Callable[[], dict | None]) -> int:
         """Publish a new weight version (returns its number). `policy_state` makes the weights
-        (the learner's `policy_state`); it runs, with one `ray.put`, only when the next request
-        is submitted, so updates between two requests cost one put and the request gets the
-        newest weights."""
+        (the learner's `policy_state`); it runs, with one write to the shared-memory weight
+        board or one `ray.put`, only when the next request is submitted, so updates between two
+        requests cost one write and the request gets the newest weights."""
         self.version += 1
         self._pending = policy_state
         return self.version
 
-    def _materialise(self) -> None:
+    def _materialise(self, shared: bool) -> None:
+        """Make the newest version's weights available: on the board (`shared`) or as a Ray object."""
         import ray
 
+        from swarmctl.actors import shm
+
         if self._pending is not None:
-            state, self._pending = self._pending(), None
-            self._weights = None if state is None else ray.put(state)
+            self._state, self._state_version, self._pending = self._pending(), self.version, None
+        if self._state is None:
+            self._weights = None
+            return
+        if shared and self._board_version != self._state_version:
+            if self._board is None:
+                self._board = shm.Board(self.shm_root / "weights.buf", shm.Layout.of(self._state), create=True)
+            self._board.publish(self._state_version, self._state)
+            self._board_version = self._state_version
+        if not shared and self._ref_version != self._state_version:
+            self._weights, self._ref_version = ray.put(self._state), self._state_version
 
     def evaluate(self, policy_state: dict | None, env_cfg, *, episodes: int, seed: int):
         """Evaluation episodes (`swarmctl.evaluation.evaluate`) spread over the idle workers; the
@@ -183,6 +242,7 @@ class WorkerPool:
 
         if self.in_flight():
             raise RuntimeError("evaluate needs idle workers")
+        self._stop_serving()
         weights = None if policy_state is None else ray.put(policy_state)
         refs = [self.slots[k % self.n].actor.evaluate.remote(weights, env_cfg, n, s) for k, (n, s) in enumerate(chunk_plan(episodes, seed))]
         return EpisodeRecords.concat(ray.get(refs))
@@ -190,9 +250,17 @@ class WorkerPool:
     def submit(self, i: int, *, explore: bool) -> None:
         """Ask idle worker `i` for a fragment, acted with the newest weights."""
         slot = self.slots[i]
-        self._materialise()
-        slot.busy = slot.actor.sample.remote([self._weights], self.version, explore)
+        self._materialise(shared=slot.channel is not None)
         slot.issued_version = self.version
+        if slot.channel is None:
+            slot.busy = slot.actor.sample.remote([self._weights], self.version, explore)
+            return
+        if slot.serving is None:
+            slot.channel.resume()
+            slot.serving = slot.actor.serve.remote(str(self.shm_root), slot.req_seq)
+        slot.req_seq += 1
+        slot.channel.post(slot.req_seq, self.version, explore)
+        slot.busy = True
 
     def idle(self) -> list[int]:
         """Indices of the workers with no request in flight."""
@@ -209,9 +277,82 @@ class WorkerPool:
 
     def collect(self, timeout: float) -> list[tuple[int, object]]:
         """Finished requests within `timeout` s: (worker index, Fragment or the error's text)."""
+        from swarmctl.actors import shm
+
+        deadline = time.perf_counter() + timeout
+        while True:
+            if self.shm_root is not None:
+                shm.drain(self._done_fd)  # before looking, so that a reply after the look wakes us
+            out = self._collect_shm()
+            out += self._collect_ray(0.0)
+            now = time.perf_counter()
+            if now >= self._health_at or (not out and now >= deadline):
+                out += self._check_serving()
+                self._health_at = now + 0.5
+            left = deadline - now
+            if out or left <= 0 or not self.in_flight():
+                return out
+            ray_busy = any(s.busy is not None and s.channel is None for s in self.slots)
+            shm_busy = any(s.busy is not None and s.channel is not None for s in self.slots)
+            if not shm_busy:
+                return self._collect_ray(left)
+            shm.wait_readable(self._done_fd, min(left, 0.005 if ray_busy else 0.25))
+
+    def _collect_shm(self) -> list[tuple[int, object]]:
+        from swarmctl.actors.rollout import Transitions
+        from swarmctl.actors.worker import Fragment
+        from swarmctl.env import EpisodeRecords
+
+        out = []
+        for slot in self.slots:
+            if slot.channel is None or slot.busy is None:
+                continue
+            r = slot.channel.reply(slot.req_seq)
+            if r is None:
+                continue
+            slot.busy = None
+            frag = Fragment(slot.index, slot.incarnation, r["seq"], r["version"], Transitions(**r["transitions"]),
+                            None if r["episodes"] is None else EpisodeRecords(**r["episodes"]), r["env_time"], r["inference_time"])
+            self._account(slot, frag)
+            out.append((slot.index, frag))
+        return out
+
+    def _check_serving(self) -> list[tuple[int, str]]:
+        """Errors of shared-memory workers whose `serve` call ended (a dead or failed worker)."""
         import ray
 
-        busy = {s.busy: s for s in self.slots if s.busy is not None}
+        serving = {s.serving: s for s in self.slots if s.serving is not None}
+        if not serving:
+            return []
+        done, _ = ray.wait(list(serving), num_returns=len(serving), timeout=0)
+        out = []
+        for ref in done:
+            slot = serving[ref]
+            slot.busy = slot.serving = None
+            try:
+                ray.get(ref)
+                out.append((slot.index, "RuntimeError: the worker stopped serving"))
+            except ray.exceptions.RayError as err:
+                out.append((slot.index, _error_text(err)))
+        return out
+
+    def _stop_serving(self) -> None:
+        """End the shared-memory `serve` calls (before other calls to those actors)."""
+        import ray
+
+        for slot in self.slots:
+            if slot.serving is not None:
+                slot.channel.stop()
+                try:
+                    ray.get(slot.serving, timeout=30)
+                except (ray.exceptions.RayError, ray.exceptions.GetTimeoutError):
+                    pass
+                slot.serving = None
+
+    def _collect_ray(self, timeout: float) -> list[tuple[int, object]]:
+        import ray
+
+        busy = {s.busy: s for s in self.slots if s.busy is not None and s.channel is None}
         if not busy:
             return []
         refs = list(busy)
@@ -227,9 +368,17 @@ class WorkerPool:
             try:
                 frag = ray.get(ref)
             except ray.exceptions.RayError as err:
-                out.append((slot.index, f"{type(err).__name__}: {str(err).strip().splitlines()[-1][:200]}"))
+                out.append((slot.index, _error_text(err)))
                 continue
-            slot.steps += len(frag.transitions.reward)
-            slot.busy_time += frag.env_time + frag.inference_time
+            self._account(slot, frag)
             out.append((slot.index, frag))
         return out
+
+    @staticmethod
+    def _account(slot: WorkerSlot, frag) -> None:
+        slot.steps += len(frag.transitions.reward)
+        slot.busy_time += frag.env_time + frag.inference_time
+
+
+def _error_text(err: Exception) -> str:
+    return f"{type(err).__name__}: {str(err).strip().splitlines()[-1][:200]}"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 from dataclasses import replace
 from typing import NamedTuple
 
@@ -91,6 +92,9 @@ class RolloutWorker:
                     state = ray.get(state)
                 self.learner.load_policy_state(state)
             self.version = version
+        return self._fragment(explore)
+
+    def _fragment(self, explore: bool) -> Fragment:
         steps, t_inf, t0 = [], 0.0, time.perf_counter()
         episodes = []
 
@@ -114,6 +118,41 @@ class RolloutWorker:
             self.worker, self.incarnation, self.seq - 1, max(self.version, 0), transitions,
             EpisodeRecords.concat(episodes) if episodes else None, total - t_inf, t_inf,
         )
+
+    def serve(self, root: str, after: int) -> int:
+        """Answer the learner's requests numbered above `after` through the shared-memory
+        channel in `root` (`swarmctl.actors.shm`) until asked to stop; returns the fragments
+        sent. Raises (ending the call with an error the pool sees) on a fault, as `sample` would."""
+        from swarmctl.actors import shm
+
+        ch = shm.Channel(Path(root), self.worker, shm.fragment_layout(self.cfg))
+        board = None if self.learner is None else shm.Board(Path(root) / "weights.buf", shm.Layout.of(self.learner.policy_state()))
+        done, sent = after, 0
+        try:
+            while True:
+                try:
+                    req = ch.wait_request(done, timeout=1.0)
+                except StopIteration:
+                    return sent
+                if req is None:
+                    continue
+                done, version, explore = req
+                if self._fail_next:
+                    self._fail_next = False
+                    raise RuntimeError("fault injected by fail_next()")
+                if version > self.version:
+                    if board is not None:
+                        got, state = board.read(version)
+                        self.learner.load_policy_state(state)
+                        version = got
+                    self.version = version
+                frag = self._fragment(explore)
+                ch.put(done, version=frag.version, frag_seq=frag.seq, transitions=frag.transitions._asdict(),
+                       episodes=None if frag.episodes is None else frag.episodes._asdict(),
+                       env_time=frag.env_time, inference_time=frag.inference_time)
+                sent += 1
+        finally:
+            ch.close()
 
     def evaluate(self, weights: dict | None, env_cfg, n: int, seed: int) -> EpisodeRecords:
         """One evaluation chunk (`swarmctl.evaluation.run_chunk`) with the deterministic policy
