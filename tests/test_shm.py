@@ -53,6 +53,17 @@ def test_layout_refuses_a_mismatched_array():
         layout.write(views, {"a": np.zeros((5, 3), np.float32)})
 
 
+def test_the_fragment_layout_has_every_field_of_the_records_it_carries():
+    from swarmctl.actors.rollout import Transitions
+    from swarmctl.env import EpisodeRecords
+
+    layout = shm.fragment_layout(cfg_of("env.wingmen=3", "distributed.fragment_steps=5", "distributed.envs_per_worker=2"))
+    assert tuple(f.name for f in layout.transitions.fields) == Transitions._fields
+    assert tuple(f.name for f in layout.episodes.fields) == EpisodeRecords._fields
+    assert layout.transitions.fields[0].shape == (10, 4, layout.transitions.fields[0].shape[2])
+    assert layout.episodes.fields[0].offset == layout.transitions.nbytes  # episodes after transitions
+
+
 def test_board_publishes_versions_and_refuses_another_layout(tmp_path):
     learner = make_learner(cfg_of(), 2)
     state = learner.policy_state()

@@ -60,9 +60,9 @@ class Layout:
     right after a `HEADER`-word header).
 
     `Layout.of({"a": np.zeros((2, 3), np.float32), ...})` takes names, shapes and dtypes from
-    example arrays; `write(buf, arrays, rows)` copies arrays whose first axis may be shorter
-    than the layout's (`rows` of them, for variable counts such as finished episodes);
-    `read(buf, rows)` returns copies.
+    example arrays; `views(buf)` maps them onto a byte buffer; `write(views, arrays, rows)`
+    copies arrays in, whose first axis may be shorter than the layout's (`rows` of them, for
+    variable counts such as finished episodes); `read(views, rows)` returns copies.
     """
 
     def __init__(self, fields: list[tuple[str, tuple[int, ...], str]], *, start: int = HEADER * 8):
