@@ -279,12 +279,12 @@ class WorkerPool:
         """Finished requests within `timeout` s: (worker index, Fragment or the error's text)."""
         from swarmctl.actors import shm
 
+        if not any(s.busy is not None and s.channel is not None for s in self.slots):
+            return self._collect_ray(timeout)  # only Ray's transport in flight: one ray.wait
         deadline = time.perf_counter() + timeout
         while True:
-            if self.shm_root is not None:
-                shm.drain(self._done_fd)  # before looking, so that a reply after the look wakes us
-            out = self._collect_shm()
-            out += self._collect_ray(0.0)
+            shm.drain(self._done_fd)  # before looking, so that a reply after the look wakes us
+            out = self._collect_shm() + self._collect_ray(0.0)
             now = time.perf_counter()
             if now >= self._health_at or (not out and now >= deadline):
                 out += self._check_serving()
@@ -293,9 +293,6 @@ class WorkerPool:
             if out or left <= 0 or not self.in_flight():
                 return out
             ray_busy = any(s.busy is not None and s.channel is None for s in self.slots)
-            shm_busy = any(s.busy is not None and s.channel is not None for s in self.slots)
-            if not shm_busy:
-                return self._collect_ray(left)
             shm.wait_readable(self._done_fd, min(left, 0.005 if ray_busy else 0.25))
 
     def _collect_shm(self) -> list[tuple[int, object]]:

@@ -242,7 +242,7 @@ class Channel:
     """Worker i's request/reply channel with a fragment slot (`fragment_layout`)."""
 
     def __init__(self, root: Path, index: int, layout: FragmentLayout, *, create: bool = False):
-        self.root, self.index, self.layout = root, index, layout
+        self.layout = layout
         path = root / f"w{index}.buf"
         if create:
             with open(path, "wb") as f:
@@ -251,20 +251,17 @@ class Channel:
         self.buf = _map(path)
         self.head = np.ndarray((HEADER,), np.int64, buffer=self.buf)
         self.fhead = np.ndarray((HEADER,), np.float64, buffer=self.buf)
-        if create:
-            self.reset()
+        if create:  # no request, no reply yet
+            self.head[:] = 0
+            self.head[FINGERPRINT] = layout.fingerprint
         elif self.buf.size < layout.nbytes or int(self.head[FINGERPRINT]) != layout.fingerprint:
             raise RuntimeError("shared-memory channel: the learner's fragment layout differs from this worker's")
         self.tviews, self.eviews = layout.transitions.views(self.buf), layout.episodes.views(self.buf)
         self.req_fd = open_fifo(root / f"w{index}.req")
         self.done_fd = open_fifo(root / "done")
 
-    def reset(self) -> None:
-        """No request, no reply (before a worker incarnation attaches)."""
-        self.head[:] = 0
-        self.head[FINGERPRINT] = self.layout.fingerprint
-
     def close(self) -> None:
+        """Close this side's FIFO descriptors (the files stay until the directory is removed)."""
         for fd in (self.req_fd, self.done_fd):
             try:
                 os.close(fd)
@@ -292,10 +289,9 @@ class Channel:
         if int(self.head[DONE_SEQ]) != seq:
             return None
         k = int(self.head[FRAG_EPISODES])
-        t = self.layout.transitions.read(self.tviews)
-        e = self.layout.episodes.read(self.eviews, rows=k)
-        return {"version": int(self.head[FRAG_VERSION]), "seq": int(self.head[FRAG_SEQ]), "transitions": t,
-                "episodes": e if k else None, "env_time": float(self.fhead[ENV_TIME]),
+        return {"version": int(self.head[FRAG_VERSION]), "seq": int(self.head[FRAG_SEQ]),
+                "transitions": self.layout.transitions.read(self.tviews),
+                "episodes": self.layout.episodes.read(self.eviews, rows=k) if k else None, "env_time": float(self.fhead[ENV_TIME]),
                 "inference_time": float(self.fhead[INFERENCE_TIME])}
 
     # worker side

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 from dataclasses import replace
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np

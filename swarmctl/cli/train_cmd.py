@@ -72,7 +72,7 @@ def train(
     total = trainer.cfg.train.episodes
     via = {"shm": "shared memory", "ray": "Ray objects", "mixed": "shared memory and Ray objects"}
     where = "in this process" if pool is None else (
-        f"with {workers} Ray workers (Ray up in {ray_time + pool.spawn_time:.1f} s; fragments through {via.get(pool.transport)})")
+        f"with {workers} Ray workers (Ray up in {ray_time + pool.spawn_time:.1f} s; fragments through {via[pool.transport]})")
     console.print(
         f"training [bold]{trainer.cfg.train.algo}[/] in {run} ({trainer.n_uavs - 1} wingmen, seed {trainer.cfg.train.seed}, "
         f"{threads} torch threads) {where}"
