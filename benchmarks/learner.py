@@ -86,6 +86,7 @@ from naive_sac import Naive  # benchmarks/naive_sac.py
 from swarmctl.config import EnvConfig, SacConfig
 from swarmctl.env.observations import obs_dim
 from swarmctl.learner.batch import sample_batch
+from swarmctl.learner.nets import native_bf16
 from swarmctl.learner.replay import Replay
 from swarmctl.learner.sac import ACT_DIM, SacLearner
 
@@ -261,7 +262,8 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
 
 def machine_info() -> dict[str, Any]:
     return {**base_machine_info(), "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
-            "mkldnn": bool(torch.backends.mkldnn.is_available())}
+            "mkldnn": bool(torch.backends.mkldnn.is_available()), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "native_bf16": native_bf16()}
 
 
 def print_table(report: dict[str, Any]) -> None:

@@ -4,6 +4,7 @@
 #   scripts/reproduce.sh                 # everything (a day on a 2-core machine: 15 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
+#   FORMATION_BOUND=0 scripts/reproduce.sh  # without the formation-keeping bound (step 4)
 #
 # Trainings run two at a time with one torch thread each (`--workers 0`: bit-reproducible for
 # a seed). Evaluation seeds (2026) were never used in any tuning (that used 12345); the seed
@@ -92,3 +93,13 @@ swarmctl plot "$OUT/masac-ca-s$best" --kind coordination --label table4 --cell w
 plus=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca+"]["best_seed"])')
 swarmctl plot "$OUT/masac-ca+-s$plus" --kind trajectory --label table4 --cell w4-o1 --out docs/figures/trajectory-masac-ca+.png
 python scripts/ship_reference.py "$OUT"
+
+# 4. How much formation keeping a wingman can reach behind the shipped leader (docs/results.md,
+#    item 3 of the discussion; session 17): a planner that knows the leader's future path.
+#    About 40 minutes on one core; FORMATION_BOUND=0 skips it.
+if [ "${FORMATION_BOUND:-1}" != 0 ]; then
+  lead=runs/reference/masac-ca
+  python scripts/formation_bound.py $lead --wingmen 1..5 --seed "$EVAL_SEED" > "$OUT/formation-bound-slot.jsonl"
+  python scripts/formation_bound.py $lead --wingmen 1..5 --seed "$EVAL_SEED" --target leader > "$OUT/formation-bound-leader.jsonl"
+  python scripts/formation_bound.py $lead --wingmen 1..3 --seed "$EVAL_SEED" --start-speed 100,200 > "$OUT/formation-bound-slow.jsonl"
+fi

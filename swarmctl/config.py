@@ -335,7 +335,7 @@ class TrainConfig:
 class DistributedConfig:
     """Ray rollout workers (`swarmctl train --workers N`, docs/scaling.md). Not in the paper."""
 
-    envs_per_worker: int = 1  # sub-environments each worker steps together
+    envs_per_worker: int = 2  # sub-environments each worker steps together (2: half the wake-ups per update, docs/scaling.md)
     fragment_steps: int = 1  # env steps per fragment a worker sends (x envs_per_worker transitions)
     broadcast_every: int = 1  # learner updates between weight broadcasts (at most one ray.put each, at the next request)
     max_policy_lag: int = 8  # most weight versions a fragment's policy may be behind the learner

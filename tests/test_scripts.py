@@ -15,6 +15,7 @@ from tests.helpers import make_env, scenario
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 
+from formation_bound import Planner, plan  # noqa: E402
 from heuristic_wingman import heuristic_wingmen  # noqa: E402
 
 # A leader flying straight east to the goal; the wingman starts 1.1 km behind and south of
@@ -25,6 +26,12 @@ CHASE = scenario(
     goal={"x": 6500.0, "y": 4000.0},
     obstacles=[{"x": 2000.0, "y": 7000.0, "radius": 200.0}],
 )
+
+
+def script_on_reference(script: str, *args: str) -> str:
+    """stdout of `python scripts/<script> runs/reference/masac-ca ARGS` (it must exit 0)."""
+    cmd = [sys.executable, str(ROOT / "scripts" / script), str(ROOT / "runs" / "reference" / "masac-ca"), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout
 
 
 @pytest.mark.parametrize("observation", ["paper", "relative"])
@@ -46,12 +53,8 @@ def test_hand_written_wingman_joins_its_slot_and_arrives_with_the_leader(observa
 
 
 def test_heuristic_wingman_script_compares_both_wingmen_on_the_same_episodes():
-    out = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "heuristic_wingman.py"), str(ROOT / "runs" / "reference" / "masac-ca"),
-         "--episodes", "10", "--seed", "5"],
-        capture_output=True, text=True, timeout=300, check=True,
-    )
-    rows = [json.loads(line) for line in out.stdout.splitlines()]
+    out = script_on_reference("heuristic_wingman.py", "--episodes", "10", "--seed", "5")
+    rows = [json.loads(line) for line in out.splitlines()]
     assert [r["wingman"] for r in rows] == ["learned", "heuristic"]
     for r in rows:
         assert r["episodes"] == 10 and sum(r["outcomes"].values()) == 10
@@ -59,6 +62,44 @@ def test_heuristic_wingman_script_compares_both_wingmen_on_the_same_episodes():
     # the same leader flies the same episodes: its observation has no wingman in it, so its
     # collisions do not depend on which wingman flies with it
     assert rows[0]["outcomes"]["leader_collision"] == rows[1]["outcomes"]["leader_collision"]
+
+
+def test_formation_planner_joins_the_slot_and_holds_it_behind_a_known_leader():
+    # the leader flies straight east at 150 m/s; its wingman starts 800 m behind its slot
+    # (300 m east of the leader) at 200 m/s, heading east; dt 0.1 s, zone and goal far away
+    env = make_env(auto_reset=False, dt=0.1)
+    env.reset(scenario=scenario(
+        leader={"x": 2000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+        wingmen=[{"x": 1500.0, "y": 4000.0, "heading": 0.0, "speed": 200.0}],
+        goal={"x": 9000.0, "y": 4000.0},
+        obstacles=[{"x": 2000.0, "y": 7000.0, "radius": 200.0}],
+    ))
+    planner, rng = Planner(horizon=40, segment=5, samples=64), np.random.default_rng(0)
+    mean, slot_dist = np.zeros((1, 1, 8, 2)), []
+    for t in range(300):
+        if t % planner.segment == 0:
+            future = env.pos[:, :1] + 15.0 * np.arange(1, planner.horizon + 1)[None, :, None] * np.array([1.0, 0.0])
+            cur = plan(env, future, np.array([10_000]), np.array([t]), mean, planner, rng)
+            mean = np.concatenate([cur[:, :, 1:], cur[:, :, -1:]], axis=2)
+        env.step(np.concatenate([np.zeros((1, 1, 2)), cur[:, :, 0]], axis=1))
+        slot_dist.append(float(np.hypot(*(env.pos[0, 1] - env.pos[0, 0] - env.slot_offset[0]))))
+    assert slot_dist[0] > 500.0
+    assert not env.done[0] and env.alive[0].all()
+    # 650 m to close with 8 m/s^2 (speed up, then slow back to the leader's 150 m/s): about
+    # 16 s at best; then held
+    assert np.mean(np.array(slot_dist[200:]) < 150.0) >= 0.9, slot_dist[::10]
+
+
+def test_formation_bound_script_plans_the_learned_swarms_episodes():
+    r = json.loads(script_on_reference("formation_bound.py", "--wingmen", "1", "--episodes", "4", "--seed", "5", "--samples", "64"))
+    assert r["wingmen"] == 1 and r["episodes"] == 4 and r["target"] == "slot"
+    learned, planned = r["learned"], r["planner"]
+    for key in ("msr", "fkr", "fkr_leader_distance"):
+        assert 0.0 <= learned[key] <= 1.0 and 0.0 <= planned[key] <= 1.0
+    assert planned["fkr"] <= planned["fkr_after_joining"] + 1e-9
+    assert sum(b["episodes"] for b in r["by_start_speed"].values()) == 4
+    # a wingman that knows the leader's path keeps the slot longer than the learned one
+    assert planned["fkr"] > learned["fkr"] + 0.1
 
 
 def test_wingman_failures_names_each_way_a_wingman_breaks_success():
@@ -74,12 +115,7 @@ def test_wingman_failures_names_each_way_a_wingman_breaks_success():
 
 
 def test_evaluate_checkpoint_script_accounts_for_every_failed_wingman():
-    out = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "evaluate_checkpoint.py"), str(ROOT / "runs" / "reference" / "masac-ca"),
-         "--episodes", "20", "--seed", "7", "--wingmen", "3", "--dt", "1"],
-        capture_output=True, text=True, timeout=300, check=True,
-    )
-    r = json.loads(out.stdout)
+    r = json.loads(script_on_reference("evaluate_checkpoint.py", "--episodes", "20", "--seed", "7", "--wingmen", "3", "--dt", "1"))
     o, f = r["outcomes"], r["wingman_failures"]
     assert r["episodes"] == 20 and sum(o.values()) == 20
     # every episode whose leader arrived is a success or wingmen_late, and has 3 wingmen counted

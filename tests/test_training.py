@@ -145,6 +145,18 @@ def test_cli_train_writes_run_and_resumes(tmp_path):
         f.close()
 
 
+def test_cli_train_says_when_bf16_is_emulated(tmp_path):
+    from swarmctl.learner.nets import native_bf16
+
+    sets = [x for s in SMALL + ["sac.backward=autograd", "sac.bf16=true"] for x in ("--set", s)]
+    result = cli("--episodes", "1", "--run", str(tmp_path / "run"), *sets)
+    assert result.exit_code == 0, result.output
+    # the warning appears exactly on CPUs without native bfloat16 (this one's answer decides)
+    assert ("no native bfloat16" in result.output) == (not native_bf16()), result.output
+    plain = cli("--episodes", "1", "--run", str(tmp_path / "plain"), *[x for s in SMALL for x in ("--set", s)])
+    assert plain.exit_code == 0 and "bfloat16" not in plain.output
+
+
 def one_line_error(result, needle):
     assert result.exit_code == 2, result.output
     lines = [l for l in result.output.strip().splitlines() if l.strip()]

@@ -34,6 +34,7 @@ def train(
     cpus_per_worker: Optional[float] = typer.Option(None, "--cpus-per-worker", help="Ray CPUs per worker (default 1)."),
 ) -> None:
     """Train a policy (MASAC-CA by default) and record the run in run.h5."""
+    from swarmctl.learner.nets import native_bf16
     from swarmctl.training import Trainer, resolve_algo, torch_threads
 
     if workers < 0:
@@ -79,6 +80,9 @@ def train(
     )
     if trainer.cfg.train.algo in SAC_ALGOS and trainer.cfg.sac.backward == "compiled":
         console.print("sac.backward = compiled: the first update compiles it (torch.compile, about 30 s; seconds once cached)")
+    if trainer.cfg.train.algo in SAC_ALGOS and trainer.cfg.sac.bf16 and not native_bf16():
+        console.print("[yellow]sac.bf16 = true, but this CPU has no native bfloat16 (AVX512-BF16 or AMX): its products are "
+                      "emulated and updates run 20-30x slower; --set sac.bf16=false trains in float32[/]")
 
     stop = {"requested": False}
 

@@ -18,6 +18,14 @@ from torch import nn
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
+def native_bf16() -> bool:
+    """Whether this CPU multiplies bfloat16 natively (AVX512-BF16 or AMX). Without it (e.g. an
+    AVX2-only CPU) torch emulates bfloat16 products and `sac.bf16` makes an update some 20-30
+    times slower instead of faster (docs/scaling.md, session 17)."""
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in probes)
+
+
 class StackedMLP(nn.Module):
     """E MLPs with ReLU hidden layers: x (E, B, in) -> (E, B, out).
 
