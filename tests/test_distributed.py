@@ -84,6 +84,8 @@ def test_two_workers_write_a_consistent_run(tmp_path, transport, used):
     assert_consistent(g, 8)
     frags = g["fragments"]
     assert set(frags["worker"].tolist()) == {0, 1}  # both workers contributed
+    counts = np.bincount(frags["worker"], minlength=2)  # and fairly: the longest idle asks first
+    assert counts.min() >= counts.sum() // 4, counts
     assert frags["version"].max() > 1  # weights were broadcast and picked up
     for w in (0, 1):  # a worker's weights only move forward
         v = frags["version"][frags["worker"] == w]
@@ -110,11 +112,13 @@ def test_killed_workers_are_replaced_and_training_finishes(tmp_path, transport, 
             killed.append("SIGKILL")
             os.kill(pool.slots[1].pid, signal.SIGKILL)
 
-    summary, g = train(tmp_path, cfg_of(10, "masac-ca", f"distributed.transport={transport}"), on_episode=chaos)
+    # 20 episodes: each replacement must still deliver fragments after its restart (a few s)
+    # for the incarnation check below
+    summary, g = train(tmp_path, cfg_of(20, "masac-ca", f"distributed.transport={transport}"), on_episode=chaos)
     assert g["transport"] == used
     assert killed == ["ray.kill", "SIGKILL"]
-    assert summary.episodes == 10
-    assert_consistent(g, 10)
+    assert summary.episodes == 20
+    assert_consistent(g, 20)
     assert g["counters"]["restarts"] == 2
     assert sorted(g["restarts"]["worker"].tolist()) == [0, 1]
     # replaced workers came back as new incarnations, resynced to the newest weights

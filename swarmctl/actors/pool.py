@@ -86,6 +86,7 @@ class WorkerSlot:
     channel: object = None  # a `shm.Channel` when the worker answers through shared memory
     serving: object = None  # the ObjectRef of its `serve` call while that runs
     req_seq: int = 0  # shared-memory requests posted so far
+    last_submit: int = -1  # pool-wide number of its latest request: `idle` serves the longest idle first
 
 
 class WorkerPool:
@@ -98,6 +99,7 @@ class WorkerPool:
         from swarmctl.actors.worker import RolloutWorker
 
         self.cfg, self.n = cfg, n_workers
+        self._submits = 0  # requests made so far (orders `idle`)
         d = cfg.distributed
         self.owns_ray = not ray.is_initialized()  # started (or joined) here: shutdown() disconnects
         self.startup_time = start_ray(address, n_workers, d.cpus_per_worker)
@@ -252,6 +254,8 @@ class WorkerPool:
         slot = self.slots[i]
         self._materialise(shared=slot.channel is not None)
         slot.issued_version = self.version
+        self._submits += 1
+        slot.last_submit = self._submits
         if slot.channel is None:
             slot.busy = slot.actor.sample.remote([self._weights], self.version, explore)
             return
@@ -263,8 +267,9 @@ class WorkerPool:
         slot.busy = True
 
     def idle(self) -> list[int]:
-        """Indices of the workers with no request in flight."""
-        return [s.index for s in self.slots if s.busy is None]
+        """Indices of the workers with no request in flight, the longest idle first (so that the
+        rate limiter's turns go round and no worker starves behind a faster one)."""
+        return [s.index for s in sorted(self.slots, key=lambda s: s.last_submit) if s.busy is None]
 
     def in_flight(self) -> int:
         """Requests in flight."""
