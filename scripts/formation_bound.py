@@ -76,6 +76,13 @@ def start(env_cfg, reward_cfg, n: int, seed: int, start_speed: tuple[float, floa
     return env, obs
 
 
+def in_env_order(parts: list):
+    """The EpisodeRecords of a batch (parts in the order episodes ended), sorted by sub-environment."""
+    rec = type(parts[0]).concat(parts)
+    order = np.argsort(rec.env, kind="stable")
+    return type(rec)(*(np.asarray(f)[order] for f in rec))
+
+
 def record_leader(pol, env_cfg, reward_cfg, n: int, seed: int, start_speed=None) -> tuple[np.ndarray, np.ndarray, object]:
     """Fly `n` episodes with the learned policy; returns the leader's actions (T, n, 2), its
     positions after each step (T + 1, n, 2) m (row 0 the start; rows past its episode repeat
@@ -90,9 +97,7 @@ def record_leader(pol, env_cfg, reward_cfg, n: int, seed: int, start_speed=None)
         pos.append(env.pos[:, 0].copy())
         if res.episodes is not None:
             parts.append(res.episodes)
-    rec = type(parts[0]).concat(parts)
-    order = np.argsort(rec.env, kind="stable")
-    return np.array(acts), np.array(pos), type(rec)(*(np.asarray(f)[order] for f in rec))
+    return np.array(acts), np.array(pos), in_env_order(parts)
 
 
 def plan(env: SwarmEnv, lead_future: np.ndarray, lead_arrived_at: np.ndarray, t0: np.ndarray, mean: np.ndarray,
@@ -107,8 +112,8 @@ def plan(env: SwarmEnv, lead_future: np.ndarray, lead_arrived_at: np.ndarray, t0
     """
     cfg, dt = env.cfg, env.cfg.dt
     wm = cfg.wingman
-    seg, n_seg = planner.segment, planner.horizon // planner.segment
-    H = seg * n_seg
+    seg, H = planner.segment, planner.horizon
+    n_seg = H // seg  # Planner checks that seg divides H
     n, K = env.n_envs, env.n_uavs - 1
     std = np.full_like(mean, 0.6)
     offset = env.slot_offset  # (K, 2)
@@ -160,7 +165,8 @@ def fly_planned(pol, env_cfg, reward_cfg, n: int, seed: int, planner: Planner, s
     rng = np.random.default_rng(seed)
     K, S = env.n_uavs - 1, planner.horizon // planner.segment
     mean = np.zeros((n, K, S, 2))
-    pad = np.concatenate([lead_pos, np.repeat(lead_pos[-1:], planner.horizon + 2 * int(env.window_steps) + 2, axis=0)])  # (T + H + 1, n, 2)
+    # the leader's positions, held at the last one for as long as the planned episode may outlast it
+    pad = np.concatenate([lead_pos, np.repeat(lead_pos[-1:], planner.horizon + 2 * int(env.window_steps) + 2, axis=0)])
     moved = np.linalg.norm(np.diff(pad, axis=0), axis=-1) > 0  # (T + H, n): the leader still flies
     arrive = np.where(moved.any(0), moved.shape[0] - np.argmax(moved[::-1], axis=0), 0).astype(float)  # step it stopped
     first_in = np.full(n, -1)
@@ -184,9 +190,7 @@ def fly_planned(pol, env_cfg, reward_cfg, n: int, seed: int, planner: Planner, s
         if res.episodes is not None:
             parts.append(res.episodes)
         t += 1
-    rec = type(parts[0]).concat(parts)
-    order = np.argsort(rec.env, kind="stable")
-    rec = type(rec)(*(np.asarray(f)[order] for f in rec))
+    rec = in_env_order(parts)
     after = np.where(first_in >= 0, in_count / np.maximum(rec.steps - first_in + 1, 1), 0.0)
     return learned, rec, after, v0
 
