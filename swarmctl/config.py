@@ -344,6 +344,7 @@ class DistributedConfig:
     max_restarts: int = 20  # worker restarts before training gives up
     start_timeout: float = 60.0  # s to wait for workers to start (cluster without room: an error)
     transport: str = "auto"  # "auto": shared memory for workers on the learner's node, Ray's objects otherwise; "ray": always Ray's
+    deterministic: bool = True  # fragments inserted in a fixed order with fixed weight versions: the same seed, the same run (docs/scaling.md)
 
     def __post_init__(self) -> None:
         for name in ("envs_per_worker", "fragment_steps", "broadcast_every", "max_policy_lag"):

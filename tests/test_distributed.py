@@ -76,9 +76,10 @@ def assert_consistent(g: dict, episodes: int) -> None:
 TRANSPORTS = [("auto", "shm"), ("ray", "ray")]  # (distributed.transport, what the local workers use)
 
 
+@pytest.mark.parametrize("deterministic", ["true", "false"], ids=["ordered", "free"])
 @pytest.mark.parametrize("transport,used", TRANSPORTS)
-def test_two_workers_write_a_consistent_run(tmp_path, transport, used):
-    summary, g = train(tmp_path, cfg_of(8, "masac-ca", f"distributed.transport={transport}"))
+def test_two_workers_write_a_consistent_run(tmp_path, transport, used, deterministic):
+    summary, g = train(tmp_path, cfg_of(8, "masac-ca", f"distributed.transport={transport}", f"distributed.deterministic={deterministic}"))
     assert g["transport"] == used
     assert summary.episodes == 8
     assert_consistent(g, 8)
@@ -94,8 +95,10 @@ def test_two_workers_write_a_consistent_run(tmp_path, transport, used):
     assert g["counters"]["restarts"] == 0 and "restarts" not in g
 
 
-def test_policy_lag_bound_holds(tmp_path):
-    _, g = train(tmp_path, cfg_of(6, "masac-ca", "distributed.max_policy_lag=1", "distributed.broadcast_every=2"))
+@pytest.mark.parametrize("deterministic", ["true", "false"], ids=["ordered", "free"])
+def test_policy_lag_bound_holds(tmp_path, deterministic):
+    _, g = train(tmp_path, cfg_of(6, "masac-ca", "distributed.max_policy_lag=1", "distributed.broadcast_every=2",
+                                  f"distributed.deterministic={deterministic}"))
     assert g["fragments"]["lag"].max() <= 1
     assert g["fragments"]["version"].max() > 3
 
@@ -254,3 +257,51 @@ def test_both_transports_deliver_the_same_fragments(tmp_path):
             for name in ra:
                 np.testing.assert_array_equal(ra[name], rb[name], err_msg=f"worker {w} fragment {sa} {name}")
     assert compared >= 8
+
+
+def _learning_record(tmp_path, name, *extra):
+    import h5py
+
+    _, g = train(tmp_path / name, cfg_of(6, "masac-ca", *extra))
+    assert_consistent(g, 6)
+    with h5py.File(tmp_path / name / "run" / "run.h5", "r") as f:
+        learner = {k: v[...] for k, v in f["learner"].items()} if "learner" in f else {}
+    return g, learner
+
+
+def test_the_deterministic_schedule_repeats_a_run_exactly(tmp_path):
+    """distributed.deterministic (the default): the same seed and number of workers give the
+    same episodes, fragments and learner statistics, whatever the timing and the transport."""
+    fast = ["distributed.fragment_steps=1", "distributed.broadcast_every=1"]
+    a, la = _learning_record(tmp_path, "a", *fast)
+    b, lb = _learning_record(tmp_path, "b", *fast)
+    c, lc = _learning_record(tmp_path, "c", *fast, "distributed.transport=ray")
+    assert a["transport"] == "shm" and c["transport"] == "ray"
+    assert a["counters"]["updates"] > 100 and a["fragments"]["version"].max() > 100
+    for other, lother in ((b, lb), (c, lc)):
+        assert a["episodes"].keys() == other["episodes"].keys()
+        for name in a["episodes"]:
+            if name != "wall_time":
+                np.testing.assert_array_equal(a["episodes"][name], other["episodes"][name], err_msg=name)
+        for name in ("worker", "seq", "version", "lag"):
+            np.testing.assert_array_equal(a["fragments"][name], other["fragments"][name], err_msg=name)
+        assert la.keys() == lother.keys() and la
+        for name in la:
+            if "time" not in name and "per_s" not in name:
+                np.testing.assert_array_equal(la[name], lother[name], err_msg=name)
+    frags = a["fragments"]
+    np.testing.assert_array_equal(frags["worker"], np.arange(len(frags["worker"])) % 2)  # round robin
+    # two fragments in flight: each is acted with the weights after the updates for the one before it
+    assert set(frags["lag"][frags["version"] > 1].tolist()) == {2}
+
+
+
+def test_a_resumed_runs_workers_draw_other_episodes_than_its_start():
+    """`swarmctl train --resume` with workers passes the episodes done as the workers' stream:
+    a fresh run's workers (stream 0) repeat, a resumed run's do not start over."""
+    from swarmctl.actors.worker import RolloutWorker
+
+    cfg = cfg_of(2)
+    first = [RolloutWorker(cfg=cfg, worker=0, stream=s).sample([None], 0, False).transitions.obs for s in (0, 0, 40)]
+    np.testing.assert_array_equal(first[0], first[1])
+    assert not np.array_equal(first[0], first[2])

@@ -91,14 +91,15 @@ class WorkerSlot:
 
 class WorkerPool:
     """`n_workers` Ray actors running `RolloutWorker` for `cfg` (keyword-only address: None for
-    a local Ray, else `auto`, `host:port` or `ray://host:port`)."""
+    a local Ray, else `auto`, `host:port` or `ray://host:port`; stream: 0, or for a resumed
+    run the episodes it had, so that its workers draw episodes the run has not seen)."""
 
-    def __init__(self, cfg: Config, n_workers: int, *, address: str | None = None):
+    def __init__(self, cfg: Config, n_workers: int, *, address: str | None = None, stream: int = 0):
         import ray
 
         from swarmctl.actors.worker import RolloutWorker
 
-        self.cfg, self.n = cfg, n_workers
+        self.cfg, self.n, self.stream = cfg, n_workers, stream
         self._submits = 0  # requests made so far (orders `idle`)
         d = cfg.distributed
         self.owns_ray = not ray.is_initialized()  # started (or joined) here: shutdown() disconnects
@@ -141,7 +142,7 @@ class WorkerPool:
     # ------------------------------------------------------------------ lifecycle
 
     def _spawn(self, slot: WorkerSlot) -> None:
-        slot.actor = self._cls.remote(cfg=self.cfg, worker=slot.index, incarnation=slot.incarnation)
+        slot.actor = self._cls.remote(cfg=self.cfg, worker=slot.index, incarnation=slot.incarnation, stream=self.stream)
         slot.busy, slot.issued_version, slot.serving = None, -1, None
 
     def _await_ready(self, slots: list[WorkerSlot]) -> None:
@@ -227,12 +228,30 @@ class WorkerPool:
             self._weights = None
             return
         if shared and self._board_version != self._state_version:
+            if self.cfg.distributed.deterministic:
+                self._await_taken()  # a request in flight must get the version it was issued with
             if self._board is None:
                 self._board = shm.Board(self.shm_root / "weights.buf", shm.Layout.of(self._state), create=True)
             self._board.publish(self._state_version, self._state)
             self._board_version = self._state_version
         if not shared and self._ref_version != self._state_version:
             self._weights, self._ref_version = ray.put(self._state), self._state_version
+
+    def _await_taken(self, timeout: float = 60.0) -> None:
+        """Wait until every shared-memory request in flight has loaded its weights (so that the
+        board's next version cannot reach it); a worker that dies meanwhile is not waited for."""
+        import ray
+
+        deadline = time.perf_counter() + timeout
+        for slot in self.slots:
+            if slot.channel is None or slot.busy is None:
+                continue
+            spins = 0
+            while slot.channel.taken() < slot.req_seq and time.perf_counter() < deadline:
+                spins += 1
+                if spins % 64 == 0 and slot.serving is not None and ray.wait([slot.serving], timeout=0)[0]:
+                    break  # its serve call ended: `collect` reports the error
+                time.sleep(0.0002)
 
     def evaluate(self, policy_state: dict | None, env_cfg, *, episodes: int, seed: int):
         """Evaluation episodes (`swarmctl.evaluation.evaluate`) spread over the idle workers; the

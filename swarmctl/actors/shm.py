@@ -15,10 +15,12 @@ fragment on this machine, and Ray's processes take CPU from the learner's cores
 The protocol is the Ray transport's request/reply, so the training loop, the rate limiter and
 the policy-lag bound are the same: the learner posts a request (sequence number, weight
 version, explore) and pokes the worker's FIFO; the worker loads the newest weights if the
-request's version is newer than its own, steps its env, writes the fragment's arrays and then
-the reply's sequence number (a reader that sees the number sees the arrays: stores are not
-reordered on x86-64, and the FIFO write orders them elsewhere), and pokes the learner. Nobody
-spins: both sides block in `select` on their FIFO. Weights are written into the slot of
+request's version is newer than its own and says so in its header (the ordered schedule
+waits for that before it writes a newer version, so each request gets exactly its own),
+steps its env, writes the fragment's arrays and then the reply's sequence number (a reader
+that sees the number sees the arrays: stores are not reordered on x86-64, and the FIFO write
+orders them elsewhere), and pokes the learner. Nobody spins (but the ordered schedule's
+short wait for that acknowledgement): both sides block in `select` on their FIFO. Weights are written into the slot of
 `version % 2` between two stamps (a seqlock); a reader who finds the stamps changed under it
 reads again. Nothing here is pickled: the layouts are computed on both sides from the config.
 
@@ -134,7 +136,7 @@ class FragmentLayout(NamedTuple):
 
 
 # channel header words (int64)
-REQ_SEQ, REQ_VERSION, REQ_EXPLORE, STOP, DONE_SEQ, FRAG_VERSION, FRAG_SEQ, FRAG_EPISODES, FINGERPRINT = range(9)
+REQ_SEQ, REQ_VERSION, REQ_EXPLORE, STOP, DONE_SEQ, FRAG_VERSION, FRAG_SEQ, FRAG_EPISODES, FINGERPRINT, TAKEN = range(10)
 ENV_TIME, INFERENCE_TIME = 12, 13  # float64 words of the same header
 # board header words: the published version, then each slot's stamp (version, -1 while written)
 PUBLISHED, STAMP0, BOARD_FINGERPRINT = 0, 1, 3
@@ -284,6 +286,10 @@ class Channel:
         """Clear a stop request (before the next `serve` call)."""
         self.head[STOP] = 0
 
+    def taken(self) -> int:
+        """The newest request whose weights the worker has loaded (or found current)."""
+        return int(self.head[TAKEN])
+
     def reply(self, seq: int) -> dict | None:
         """Request `seq`'s reply if it is in: header values and copies of the arrays; else None."""
         if int(self.head[DONE_SEQ]) != seq:
@@ -295,6 +301,10 @@ class Channel:
                 "inference_time": float(self.fhead[INFERENCE_TIME])}
 
     # worker side
+    def take(self, seq: int) -> None:
+        """Tell the learner request `seq`'s weights are loaded: it may overwrite the board."""
+        self.head[TAKEN] = seq
+
     def wait_request(self, done: int, timeout: float) -> tuple[int, int, bool] | None:
         """Block until a request numbered above `done` is posted: (seq, version, explore); None
         on timeout; StopIteration when asked to stop."""

@@ -43,22 +43,26 @@ class Fragment(NamedTuple):
     inference_time: float
 
 
-def worker_seed(seed: int, worker: int, incarnation: int) -> int:
-    """A 63-bit seed for worker `worker`'s `incarnation`-th start, independent of the others."""
-    return int(np.random.SeedSequence([seed, 7, worker, incarnation]).generate_state(2, np.uint64)[0] >> np.uint64(1))
+def worker_seed(seed: int, worker: int, incarnation: int, stream: int = 0) -> int:
+    """A 63-bit seed for worker `worker`'s `incarnation`-th start, independent of the others;
+    `stream` > 0 (a resumed run: the episodes it had) gives the workers other episodes than
+    the run's start."""
+    key = [seed, 7, worker, incarnation] + ([stream] if stream else [])
+    return int(np.random.SeedSequence(key).generate_state(2, np.uint64)[0] >> np.uint64(1))
 
 
 class RolloutWorker:
-    """Keyword-only: cfg (the run's Config), worker (index), incarnation (restarts so far)."""
+    """Keyword-only: cfg (the run's Config), worker (index), incarnation (restarts so far),
+    stream (`worker_seed`: 0 for a fresh run, the episodes done for a resumed one)."""
 
-    def __init__(self, *, cfg: Config, worker: int, incarnation: int = 0):
+    def __init__(self, *, cfg: Config, worker: int, incarnation: int = 0, stream: int = 0):
         import torch
 
         from swarmctl.training import make_learner
 
         torch.set_num_threads(1)  # a worker is one env stream; the learner owns the cores
         self.cfg, self.worker, self.incarnation = cfg, worker, incarnation
-        seed = worker_seed(cfg.train.seed, worker, incarnation)
+        seed = worker_seed(cfg.train.seed, worker, incarnation, stream)
         n = cfg.distributed.envs_per_worker
         self.env = SwarmEnv(cfg.env, cfg.reward, n_envs=n, seed=seed, auto_reset=False)
         self.rng = np.random.default_rng(seed + 1)
@@ -146,6 +150,7 @@ class RolloutWorker:
                         self.learner.load_policy_state(state)
                         version = got
                     self.version = version
+                ch.take(done)
                 frag = self._fragment(explore)
                 ch.put(done, version=frag.version, frag_seq=frag.seq, transitions=frag.transitions._asdict(),
                        episodes=None if frag.episodes is None else frag.episodes._asdict(),

@@ -145,7 +145,7 @@ def _make_pool(trainer, workers: int, address: Optional[str]):
     from swarmctl.actors.pool import WorkerPool
 
     try:
-        return WorkerPool(trainer.cfg, workers, address=address)
+        return WorkerPool(trainer.cfg, workers, address=address, stream=trainer.episodes)
     except BaseException:
         trainer.file.close()
         import ray
