@@ -13,8 +13,9 @@ Two schedules (`distributed.deterministic`):
 
 * ordered (the default, `ordered_loop`): fragment k is asked of worker k mod N, inserted k-th
   and acted with the weights of a fixed point of the schedule, so a run with N workers is
-  reproducible from its seed as an in-process run is (not equal to it: N workers step 2N
-  sub-environments with their own seeds and act with weights a few updates old);
+  reproducible from its seed as an in-process run is (not equal to it: N workers step
+  N x `envs_per_worker` sub-environments with their own seeds and act with weights a
+  fragment's updates old);
 * free (`free_loop`): first come, first served with the newest weights, a samples-per-insert
   rate limiter (`swarmctl.learner.ratelimit`) keeping the ratio; the interleaving, so the run,
   depends on timing.
@@ -38,6 +39,15 @@ if TYPE_CHECKING:
     from swarmctl.training import Trainer
 
 UPDATE_BURST = 8  # updates between polls of the workers
+
+
+def lag_allows_update(pool: "WorkerPool", since_broadcast: int) -> bool:
+    """May the learner update now? Not if the broadcast that update makes would leave a request
+    in flight more than `distributed.max_policy_lag` versions behind."""
+    d = pool.cfg.distributed
+    oldest = pool.min_issued_version()
+    broadcast_next = since_broadcast + 1 >= d.broadcast_every
+    return oldest is None or not broadcast_next or pool.version + 1 - oldest <= d.max_policy_lag
 
 
 class _Feed:
@@ -131,11 +141,6 @@ def ordered_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[], bo
         if feed.learn and len(tr.replay) >= t.learning_starts:
             tr.credit += t.updates_per_step * n
 
-    def lag_allows_update() -> bool:
-        oldest = pool.min_issued_version()
-        broadcast_next = since_broadcast + 1 >= d.broadcast_every
-        return oldest is None or not broadcast_next or pool.version + 1 - oldest <= d.max_policy_lag
-
     pool.broadcast(feed.policy)
     submit_due()
     while tr.episodes < t.episodes and not should_stop():
@@ -147,7 +152,6 @@ def ordered_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[], bo
                 feed.restart(i, res)
                 lost = owner.get(i, -1)
                 if lost >= next_insert and lost not in ready:  # resubmitted to the new incarnation
-                    owner[i] = lost
                     pool.submit(i, explore=tr.exploring())
             else:
                 ready[owner[i]] = (i, res)
@@ -162,7 +166,7 @@ def ordered_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[], bo
             submit_due()
         t2 = clock()
         tr.times["store"] += t2 - t1
-        while feed.learn and tr.credit >= 1.0 and lag_allows_update():
+        while feed.learn and tr.credit >= 1.0 and lag_allows_update(pool, since_broadcast):
             tr.update_once()
             tr.credit -= 1.0
             since_broadcast += 1
@@ -189,11 +193,6 @@ def free_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[], bool]
     since_broadcast = 0
     clock = time.perf_counter
 
-    def lag_allows_update() -> bool:
-        oldest = pool.min_issued_version()
-        broadcast_next = since_broadcast + 1 >= d.broadcast_every
-        return oldest is None or not broadcast_next or pool.version + 1 - oldest <= d.max_policy_lag
-
     def request() -> None:  # keep the workers busy, within the rate limit
         for i in pool.idle():
             if limiter.can_request((pool.in_flight() + 1) * frag):
@@ -205,7 +204,7 @@ def free_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[], bool]
 
     while tr.episodes < t.episodes and not should_stop():
         request()
-        may_update = learn and limiter.can_update() and lag_allows_update()
+        may_update = learn and limiter.can_update() and lag_allows_update(pool, since_broadcast)
         t0 = clock()
         results = pool.collect(timeout=0.0 if may_update else 1.0)
         t1 = clock()
@@ -222,7 +221,7 @@ def free_loop(tr: "Trainer", pool: "WorkerPool", should_stop: Callable[[], bool]
         t2 = clock()
         tr.times["store"] += t2 - t1
         burst = 0
-        while learn and burst < UPDATE_BURST and limiter.can_update() and lag_allows_update():
+        while learn and burst < UPDATE_BURST and limiter.can_update() and lag_allows_update(pool, since_broadcast):
             tr.update_once()
             limiter.updated()
             burst += 1

@@ -295,7 +295,6 @@ def test_the_deterministic_schedule_repeats_a_run_exactly(tmp_path):
     assert set(frags["lag"][frags["version"] > 1].tolist()) == {2}
 
 
-
 def test_a_resumed_runs_workers_draw_other_episodes_than_its_start():
     """`swarmctl train --resume` with workers passes the episodes done as the workers' stream:
     a fresh run's workers (stream 0) repeat, a resumed run's do not start over."""

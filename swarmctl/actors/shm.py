@@ -20,8 +20,8 @@ waits for that before it writes a newer version, so each request gets exactly it
 steps its env, writes the fragment's arrays and then the reply's sequence number (a reader
 that sees the number sees the arrays: stores are not reordered on x86-64, and the FIFO write
 orders them elsewhere), and pokes the learner. Nobody spins (but the ordered schedule's
-short wait for that acknowledgement): both sides block in `select` on their FIFO. Weights are written into the slot of
-`version % 2` between two stamps (a seqlock); a reader who finds the stamps changed under it
+short wait for that acknowledgement): both sides block in `select` on their FIFO. Weights
+are written into the slot of `version % 2` between two stamps (a seqlock); a reader who finds the stamps changed under it
 reads again. Nothing here is pickled: the layouts are computed on both sides from the config.
 
 A worker that dies (or raises) ends its `serve` call with an error; the pool notices it
