@@ -72,6 +72,19 @@ def test_eval_is_deterministic_and_the_same_on_ray_workers(run_dir):
     assert eval_json(*args, "--workers", "2") == here
 
 
+def test_eval_no_save_leaves_the_run_untouched_and_gives_the_same_numbers(run_dir, tmp_path):
+    import shutil
+
+    args = ("--episodes", "10", "--obstacles", "1", "--dt", "0.5")
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    before = tree_digest(copy)
+    printed = eval_json("--run", str(copy), *args, "--no-save", "--label", "nosave")
+    assert tree_digest(copy) == before  # not a byte of the run changed
+    saved = eval_json("--run", str(copy), *args, "--label", "saved")
+    assert printed == saved and tree_digest(copy) != before
+
+
 def test_eval_random_policy_and_seed_matters(run_dir, tmp_path):
     a = eval_json("--policy", "random", "--episodes", "30", "--obstacles", "1", "--wingmen", "1", "--dt", "0.5")
     b = eval_json("--policy", "random", "--episodes", "30", "--obstacles", "1", "--wingmen", "1", "--dt", "0.5", "--seed", "7")

@@ -29,6 +29,7 @@ def eval_(
     checkpoint: str = typer.Option("latest", "--checkpoint", help="latest, best, or a snapshot ep<N> (train.snapshot_every)."),
     workers: int = typer.Option(0, "--workers", help="Ray workers to spread the episodes over (0: this process)."),
     label: Optional[str] = typer.Option(None, "--label", help="Name under /eval in run.h5 (default from the options)."),
+    save: bool = typer.Option(True, "--save/--no-save", help="Store the results under /eval in run.h5 (--no-save: print only)."),
     as_json: bool = typer.Option(False, "--json", help="Print the results as a JSON list."),
 ) -> None:
     """Evaluate a trained policy (deterministic) on a grid of wingmen x obstacle counts."""
@@ -52,7 +53,7 @@ def eval_(
         ks = parse_counts(wingmen, "--wingmen", minimum=1) if wingmen else [pol.cfg.env.wingmen]
         ms = parse_counts(obstacles, "--obstacles", minimum=0)
         cells = grid(ks, ms)
-        if run is not None:
+        if run is not None and save:
             from swarmctl.store.evalstore import check_writable
 
             check_writable(run)
@@ -74,7 +75,7 @@ def eval_(
         finally:
             if pool is not None:
                 pool.shutdown(ray_too=True)
-        if run is not None:
+        if run is not None and save:
             from swarmctl.store.evalstore import eval_attrs, save_eval
 
             name = label or f"dt{dt:g}-{scenario or pol.cfg.env.scenario}-seed{seed}{'-perturb' if perturb_goal else ''}-{checkpoint}"
