@@ -7,9 +7,9 @@ checkpoint as a policy-only snapshot, so one run gives the evaluated policy at s
 
 The averages only change which policy is evaluated, never training: the run itself is the
 same, episode for episode, as `swarmctl train` with the same arguments. Snapshot names (the
-`--checkpoint` of `swarmctl eval`): ep99002 (tau 2e-4), ep99005 (5e-4), ep99010 (1e-3, the
-default: the same weights as `latest`), ep99020 (2e-3), ep99050 (5e-3), ep99999 (the live
-actor). Used for docs/learning.md, session 20; works for the SAC variants (not MADDPG).
+`--checkpoint` of `swarmctl eval`): ep99002 (tau 2e-4), ep99005 (5e-4), ep99020 (2e-3),
+ep99050 (5e-3), and, written as the learner holds them, ep99010 (the run's own average,
+`sac.policy_avg_tau`, 1e-3 by default: the weights of `latest`) and ep99999 (the live actor). Used for docs/learning.md, session 20; works for the SAC variants (not MADDPG).
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ from swarmctl.cli import main
 from swarmctl.learner.sac import SacLearner
 from swarmctl.training import Trainer
 
-TAUS = {2e-4: "ep99002", 5e-4: "ep99005", 1e-3: "ep99010", 2e-3: "ep99020", 5e-3: "ep99050", 1.0: "ep99999"}
+TAUS = {2e-4: "ep99002", 5e-4: "ep99005", 2e-3: "ep99020", 5e-3: "ep99050"}  # kept beside the run's own
+OWN, LIVE = "ep99010", "ep99999"  # the run's average (sac.policy_avg_tau) and the live actor, written as they are
 
 _init, _update, _checkpoint = SacLearner.__init__, SacLearner.update, Trainer.checkpoint_now
 
@@ -47,9 +48,12 @@ def checkpoint_now(self) -> None:
     from swarmctl.store.reference import save_policy_only
 
     counters = {"episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates}
-    for tau, name in TAUS.items():
-        path = self.run_dir / "checkpoints" / "snapshots" / f"{name}.pt"
-        save_policy_only(path, self.meta | {"study_avg_tau": tau}, counters, export_weights(self.learner.study_avgs[tau]))
+    learner, folder = self.learner, self.run_dir / "checkpoints" / "snapshots"
+    states = {name: (tau, export_weights(learner.study_avgs[tau])) for tau, name in TAUS.items()}
+    states[OWN] = (self.cfg.sac.policy_avg_tau, learner.policy_state(averaged=True))
+    states[LIVE] = (1.0, learner.policy_state())
+    for name, (tau, state) in states.items():
+        save_policy_only(folder / f"{name}.pt", self.meta | {"study_avg_tau": tau}, counters, state)
 
 
 SacLearner.__init__, SacLearner.update, Trainer.checkpoint_now = init, update, checkpoint_now
