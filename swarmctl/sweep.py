@@ -22,7 +22,10 @@ from swarmctl.errors import SwarmctlError
 from swarmctl.evaluation import evaluate_traced, trace_first
 
 SUMMARY_KEYS = ("wingmen", "obstacles", "episodes", "msr", "fkr", "fkr_leader_distance", "duration",
-                "path_length", "energy", "collisions", "abruptness")
+                "path_length", "energy", "collisions", "abruptness", "fail_leader_collision", "fail_leader_out",
+                "fail_timeout", "fail_wingmen", "wingmen_lost")
+# Failed episodes by outcome (summary keys), in the order of `swarmctl.env.OUTCOMES[1:]`.
+FAIL_KEYS = ("fail_leader_collision", "fail_leader_out", "fail_timeout", "fail_wingmen")
 MAX_COUNT = 64
 
 
@@ -66,14 +69,19 @@ class CellResult:
     def summary(self) -> dict:
         """Table 4's metrics: rates as fractions in [0, 1]; duration = mean J_T in steps;
         path_length (m), energy, abruptness (steps): means over episodes of the per-UAV means;
-        collisions: UAVs that hit a zone, summed over the episodes (J_CN)."""
+        collisions: UAVs that hit a zone, summed over the episodes (J_CN); fail_*: failed
+        episodes by outcome (leader hit a zone, leader left the plane, timeout, a wingman late,
+        early, missed or lost), which add up to episodes - successes; wingmen_lost: wingmen
+        that hit a zone or left the plane, summed over the episodes."""
         r = self.records
+        fails = np.bincount(np.asarray(r.outcome, dtype=np.int64), minlength=len(FAIL_KEYS) + 1)[1:]
         return {
             "wingmen": self.wingmen, "obstacles": self.obstacles, "episodes": len(r),
             "msr": float(r.success.mean()), "fkr": float(r.fkr.mean()),
             "fkr_leader_distance": float(r.fkr_leader_distance.mean()), "duration": float(r.steps.mean()),
             "path_length": float(r.path_length.mean()), "energy": float(r.energy.mean()),
             "collisions": int(r.collisions.sum()), "abruptness": float(r.abruptness.mean()),
+            **{key: int(n) for key, n in zip(FAIL_KEYS, fails)}, "wingmen_lost": int(np.sum(r.wingmen_lost)),
         }
 
 

@@ -18,7 +18,8 @@ from tests.helpers import D
 
 SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32"]
 KEYS = {"wingmen", "obstacles", "episodes", "msr", "fkr", "fkr_leader_distance", "duration", "path_length",
-        "energy", "collisions", "abruptness"}
+        "energy", "collisions", "abruptness", "fail_leader_collision", "fail_leader_out", "fail_timeout", "fail_wingmen",
+        "wingmen_lost"}
 runner = CliRunner()
 
 
@@ -59,10 +60,32 @@ def test_eval_grid_json_and_stored_results(run_dir):
         cell = g["w2-o3"]
         assert cell["success"].shape == (20,) and float(cell["success"][...].mean()) == out[-1]["msr"]
         assert int(cell["collisions"][...].sum()) == out[-1]["collisions"]
+        for c, name in zip(out, ("w1-o1", "w1-o2", "w1-o3", "w2-o1", "w2-o2", "w2-o3")):
+            outcome, fails = g[name]["outcome"][...], [c[k] for k in ("fail_leader_collision", "fail_leader_out", "fail_timeout", "fail_wingmen")]
+            assert fails == [int((outcome == code).sum()) for code in (1, 2, 3, 4)]
+            assert sum(fails) == round(c["episodes"] * (1 - c["msr"]))
+            assert c["wingmen_lost"] == int(g[name]["wingmen_lost"][...].sum())
         traj = cell["trajectory"]
         assert traj["pos"].shape[1:] == (3, 3, 2) and traj["obstacles"].shape[1:] == (3, 3, 2)
         # the stored trajectory is the first episode of the evaluation: same length
         assert traj["pos"].shape[0] - 1 == int(cell["steps"][...][:3].max())
+
+
+def test_eval_table_shows_each_cell_on_one_line_with_its_failures(run_dir):
+    from swarmctl.cli.eval_cmd import failures_text
+
+    args = ["--run", str(run_dir), "--episodes", "20", "--obstacles", "1", "--wingmen", "1,2", "--dt", "0.5", "--no-save"]
+    cells = eval_json(*args)
+    result = cli("eval", *args)
+    assert result.exit_code == 0, result.output
+    rows = [line for line in result.stdout.splitlines() if line.startswith("│")]
+    assert len(rows) == 2  # captured output is 100 columns wide: no wrapped rows
+    for row, c in zip(rows, cells):
+        fields = [f.strip() for f in row.strip("│").split("│")]
+        assert fields[:4] == [str(c["wingmen"]), "1", "20", f"{c['msr']:.1%}"]
+        assert fields[-1] == failures_text(c) and fields[-1] != ""
+    assert failures_text({"fail_leader_collision": 4, "fail_leader_out": 0, "fail_timeout": 0, "fail_wingmen": 6}) == "C4 W6"
+    assert failures_text({"fail_leader_collision": 0, "fail_leader_out": 0, "fail_timeout": 0, "fail_wingmen": 0}) == "-"
 
 
 def test_eval_is_deterministic_and_the_same_on_ray_workers(run_dir):

@@ -13,6 +13,13 @@ from swarmctl.errors import SwarmctlError
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
 
 
+def out_console() -> Console:
+    """The console for a command's tables on stdout: the terminal's width, or at least 100
+    columns when piped or captured (rich would squeeze wide tables into 80 and wrap them)."""
+    out = Console()
+    return out if out.is_terminal else Console(width=max(out.width, 100))
+
+
 def fail(message: str) -> None:
     """Print `error: message` on one line to stderr and exit with code 2."""
     err_console.print(f"error: {message}", markup=False)

@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from swarmctl.cli.common import user_errors
+from swarmctl.cli.common import out_console, user_errors
 from swarmctl.errors import SwarmctlError
 
 METRICS = (("msr", "MSR", "{:.1%}"), ("fkr", "FKR", "{:.1%}"), ("duration", "J_T", "{:.1f}"), ("path_length", "J_S m", "{:.0f}"),
@@ -53,4 +52,4 @@ def compare(
             c = by_cell[i].get((k, m))
             metrics = ["-" if c is None else fmt.format(c[key]) for key, _, fmt in METRICS]
             table.add_row(f"{k}/{m}" if i == 0 else "", f"[{i}] {e['algo']}", *metrics, end_section=i == len(entries) - 1)
-    Console().print(table)
+    out_console().print(table)

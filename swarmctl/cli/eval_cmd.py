@@ -10,7 +10,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from swarmctl.cli.common import fail, user_errors
+from swarmctl.cli.common import fail, out_console, user_errors
+from swarmctl.sweep import FAIL_KEYS
 
 console = Console(stderr=True)
 SCENARIOS = ("paper", "random")
@@ -85,20 +86,29 @@ def eval_(
     if as_json:
         typer.echo(json.dumps(summaries))
         return
-    Console().print(table_of(summaries, title=f"{pol.algo} ({pol.source}), dt {dt:g} s, seed {seed}"))
+    out_console().print(table_of(summaries, title=f"{pol.algo} ({pol.source}), dt {dt:g} s, seed {seed}"))
 
 
 def table_of(summaries: list[dict], title: str) -> Table:
     """Table 4's layout: one row per (wingmen, obstacles) cell."""
     table = Table(title=title)
-    for col in ("K", "M", "n", "MSR", "FKR", "FKR_L", "J_T", "J_S m", "J_C", "J_CN", "J_A"):
+    for col in ("K", "M", "n", "MSR", "FKR", "FKR_L", "J_T", "J_S m", "J_C", "J_CN", "J_A", "failed"):
         table.add_column(col, justify="right")
-    table.caption = "K wingmen, M obstacles, n episodes; FKR_L: FKR by leader distance; J_T steps"
+    table.caption = ("K wingmen, M obstacles, n episodes; FKR_L: FKR by leader distance; J_T steps; failed episodes: "
+                     "C leader collision, B leader out of bounds, T timeout, W a wingman late, early or lost")
     for s in summaries:
         table.add_row(
             str(s["wingmen"]), str(s["obstacles"]), str(s["episodes"]), f"{s['msr']:.1%}", f"{s['fkr']:.1%}",
             f"{s['fkr_leader_distance']:.1%}", f"{s['duration']:.1f}", f"{s['path_length']:.0f}", f"{s['energy']:.1f}",
-            str(s["collisions"]), f"{s['abruptness']:.2f}",
+            str(s["collisions"]), f"{s['abruptness']:.2f}", failures_text(s),
         )
     return table
 
+
+
+def failures_text(summary: dict) -> str:
+    """`C4 W6`: a cell's failed episodes by outcome, "-" when none (older stored summaries: "")."""
+    if "fail_wingmen" not in summary:
+        return ""
+    parts = [f"{tag}{summary[key]}" for tag, key in zip("CBTW", FAIL_KEYS) if summary[key]]
+    return " ".join(parts) or "-"

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from swarmctl.cli.common import user_errors
+from swarmctl.cli.common import out_console, user_errors
 
 
 def export(
@@ -30,4 +29,4 @@ def export(
     table = Table(title=f"exported {fmt} from {run} ({checkpoint}); verified within {TOLERANCE:g}", show_header=False)
     for role, path in files.items():
         table.add_row(role, str(path), f"{path.stat().st_size / 1024:.0f} KiB")
-    Console().print(table)
+    out_console().print(table)

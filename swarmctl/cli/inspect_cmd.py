@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from swarmctl.cli.common import fail, user_errors
+from swarmctl.cli.common import fail, out_console, user_errors
 
 
 def inspect(
@@ -35,7 +35,7 @@ def inspect(
     if as_json:
         typer.echo(json.dumps(info))
         return
-    render(info, Console())
+    render(info, out_console())
 
 
 def render(info: dict, console: Console) -> None:

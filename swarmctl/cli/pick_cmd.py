@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from swarmctl.cli.common import fail, user_errors
+from swarmctl.cli.common import fail, out_console, user_errors
 from swarmctl.selection import VALIDATION_LABEL, VALIDATION_SEED
 
 
@@ -53,7 +53,7 @@ def pick(
         table.add_column(col, justify="left" if col in ("run", "algo") else "right", overflow="fold")
     for i, r in enumerate(ranked, 1):
         table.add_row(str(i), str(r.run), r.algo, str(r.episodes_trained), *(f"{m:.0%}" for m in r.msr), f"[bold]{r.score:.1%}[/]")
-    Console().print(table)
+    out_console().print(table)
     tail = f"; copied to {copy}" if copy is not None else ""
-    Console().print(f"best: {ranked[0].run} ({ranked[0].score:.1%}){tail}. Report it on another seed, e.g. "
+    out_console().print(f"best: {ranked[0].run} ({ranked[0].score:.1%}){tail}. Report it on another seed, e.g. "
                     f"swarmctl eval --run {copy or ranked[0].run} --wingmen 1..5 --seed 2026", markup=False, highlight=False)

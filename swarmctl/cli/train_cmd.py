@@ -14,7 +14,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 from rich.text import Text
 
-from swarmctl.cli.common import fail, user_errors
+from swarmctl.cli.common import fail, out_console, user_errors
 from swarmctl.config import ALGOS, SAC_ALGOS, load_config
 
 console = Console(stderr=True)
@@ -124,7 +124,7 @@ def train(
     table.add_row("env steps / updates", f"{summary.env_steps} / {summary.updates}")
     split = ", ".join(f"{k} {v:.0f} s" for k, v in summary.time_split.items())
     table.add_row("wall time", f"{summary.wall_time:.0f} s ({split})")
-    Console().print(table)
+    out_console().print(table)
     if stop["requested"]:
         raise typer.Exit(130)
 
