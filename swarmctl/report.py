@@ -91,8 +91,7 @@ def _gather(run: RunFile, h5: Path, bins: int) -> dict:
                    "n_step": cfg.sac.n_step, "observation": cfg.env.observation, "policy_avg_tau": cfg.sac.policy_avg_tau if run.algo in SAC_ALGOS else 0.0,
                    "critic_norm": cfg.sac.critic_norm and run.algo != "random"},
         "progress": {"episodes": n, "success_last_100": float(eps["success"][-100:].mean()) if n else None,
-                     "env_steps": int(eps["env_steps"][-1]) if n else 0, "updates": int(eps["updates"][-1]) if n else 0,
-                     "wall_time_s": float(eps["wall_time"][-1]) if n else 0.0, "bins": _binned(eps, learner, n, bins) if n else []},
+                     **_progress_counts(eps, counters, n), "bins": _binned(eps, learner, n, bins) if n else []},
         "counters": counters,
         "replay": {"capacity": int(replay.get("capacity", 0)), "size": int(replay.get("size", 0)),
                    "committed": int(replay.get("committed", 0))} if replay else None,
@@ -101,6 +100,16 @@ def _gather(run: RunFile, h5: Path, bins: int) -> dict:
         "evals": evals,
     }
     return info
+
+
+def _progress_counts(eps: dict, counters: dict, n: int) -> dict:
+    """env_steps, updates and wall_time_s (s) of the run: its `/counters` when they were written
+    after its last episode (a learner goes on updating until the final checkpoint, so they can
+    be ahead of the last episode record), else the last episode record's."""
+    if n and counters.get("episodes") == n and all(k in counters for k in ("env_steps", "updates", "wall_time")):
+        return {"env_steps": int(counters["env_steps"]), "updates": int(counters["updates"]), "wall_time_s": float(counters["wall_time"])}
+    return {"env_steps": int(eps["env_steps"][-1]) if n else 0, "updates": int(eps["updates"][-1]) if n else 0,
+            "wall_time_s": float(eps["wall_time"][-1]) if n else 0.0}
 
 
 def _checkpoints(folder: Path) -> list[dict]:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import os
 import signal
 import subprocess
@@ -62,6 +63,20 @@ def test_inspect_json_matches_the_run_file(runs):
     assert info["config"]["critic_norm"] is True and info["config"]["policy_avg_tau"] == 0.001  # the defaults
     tables = cli("inspect", str(runs[0] / "run.h5"))  # the rich tables, from the file itself
     assert tables.exit_code == 0 and "layer-normalised" in tables.stdout
+
+
+def test_inspect_progress_counts_come_from_the_final_counters(runs, tmp_path):
+    run = tmp_path / "copy"
+    shutil.copytree(runs[0], run)
+    with h5py.File(run / "run.h5", "r") as f:
+        last_updates, final = int(f["episodes/updates"][-1]), int(f["counters"].attrs["updates"])
+    assert json.loads(cli("inspect", str(run), "--json").stdout)["progress"]["updates"] == final
+    with h5py.File(run / "run.h5", "r+") as f:  # a learner that went on updating after the last episode
+        f["counters"].attrs["updates"] = last_updates + 2
+    assert json.loads(cli("inspect", str(run), "--json").stdout)["progress"]["updates"] == last_updates + 2
+    with h5py.File(run / "run.h5", "r+") as f:  # counters from before the last episode: the record wins
+        f["counters"].attrs["episodes"] = 4
+    assert json.loads(cli("inspect", str(run), "--json").stdout)["progress"]["updates"] == last_updates
 
 
 def test_inspect_a_live_run_and_a_killed_one(tmp_path):
