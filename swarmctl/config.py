@@ -289,6 +289,7 @@ class SacConfig:
     critic_norm: bool = True  # layer normalisation in the critics' hidden layers (not in the paper; False is the paper's)
     bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): every product with autograd, the hidden ones with "compiled"
     backward: str = "fused"  # "fused" | "autograd" | "compiled": hand-written backward passes, the same update, faster; "compiled" runs them through torch.compile (learner/fused.py)
+    mirror: bool = False  # reflect a random half of each sampled batch (y -> H - y; learner/mirror.py); one wingman only (not in the paper)
 
     def __post_init__(self) -> None:
         _positive(self, "actor_lr", "critic_lr", "alpha_lr", "init_std", "initial_alpha", "ou_dt")

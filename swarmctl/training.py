@@ -26,6 +26,7 @@ from swarmctl.env.observations import obs_dim, plus_layout
 from swarmctl.errors import SwarmctlError
 from swarmctl.learner.batch import N_ROLES, sample_batch
 from swarmctl.learner.maddpg import MaddpgLearner
+from swarmctl.learner.mirror import Mirror
 from swarmctl.learner.noise import OUNoise
 from swarmctl.learner.replay import Replay
 from swarmctl.learner.sac import SacLearner
@@ -46,6 +47,8 @@ def resolve_algo(cfg: Config, algo: str) -> Config:
         env = replace(env, reward=algo)
     if algo == "masac-ca+":
         env = replace(env, observation=plus_layout(env.observation))
+    if cfg.sac.mirror:
+        Mirror.for_env(env)  # ConfigError where the task is not mirror-symmetric
     return replace(cfg, env=env, train=replace(cfg.train, algo=algo))
 
 
@@ -114,6 +117,7 @@ class Trainer:
         self.episodes = self.env_steps = self.updates = 0
         self.fragments = self.restarts = 0  # rows of /fragments and /restarts (Ray workers)
         self.chain_window = t.envs  # rows an n-step chain searches for the next step (sac.n_step)
+        self.mirror = Mirror.for_env(cfg.env) if cfg.sac.mirror else None  # sac.mirror
         self._fragment_rows: list[dict] = []  # /fragments rows not written yet (see log_fragment)
         self.credit, self.best = 0.0, -1.0
         self.recent = deque(maxlen=100)  # success of the last 100 episodes
@@ -266,7 +270,7 @@ class Trainer:
 
     def update_once(self) -> None:
         """One learner update on a replay sample; its statistics accumulate until the next record."""
-        stats = self.learner.update(sample_batch(self.replay, self.cfg.sac, self.rng, window=self.chain_window))
+        stats = self.learner.update(sample_batch(self.replay, self.cfg.sac, self.rng, window=self.chain_window, mirror=self.mirror))
         self.updates += 1
         for key, value in asdict(stats).items():
             self._stats_sum[key] = self._stats_sum.get(key, 0.0) + value

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from swarmctl.config import SacConfig
+from swarmctl.learner.mirror import Mirror
 from swarmctl.learner.replay import Replay, ReplaySample
 
 N_ROLES = 2
@@ -84,11 +85,16 @@ def role_batch(sample: ReplaySample, rng: np.random.Generator, discount: np.ndar
     )
 
 
-def sample_batch(replay: Replay, cfg: SacConfig, rng: np.random.Generator, *, window: int = 1) -> RoleBatch:
+def sample_batch(replay: Replay, cfg: SacConfig, rng: np.random.Generator, *, window: int = 1,
+                 mirror: Mirror | None = None) -> RoleBatch:
     """The role batch of one update: `cfg.batch_size` replay rows as `cfg.n_step`-step
     transitions (one-step ones, discount None, when it is 1). window: streams interleaved in
-    the replay (`Replay.sample_n_step`)."""
+    the replay (`Replay.sample_n_step`); mirror: reflect a random half of the rows
+    (`sac.mirror`, swarmctl.learner.mirror)."""
     if cfg.n_step == 1:
-        return role_batch(replay.sample(cfg.batch_size, rng), rng)
-    sample, discount = replay.sample_n_step(cfg.batch_size, rng, n=cfg.n_step, gamma=cfg.gamma, window=window)
+        sample, discount = replay.sample(cfg.batch_size, rng), None
+    else:
+        sample, discount = replay.sample_n_step(cfg.batch_size, rng, n=cfg.n_step, gamma=cfg.gamma, window=window)
+    if mirror is not None:
+        sample = mirror.apply(sample, rng)
     return role_batch(sample, rng, discount)
