@@ -89,3 +89,25 @@ def test_train_with_mirror_and_its_bad_input(tmp_path):
     assert r.exit_code == 2 and not (tmp_path / "bad").exists()
     errors = [line for line in r.output.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and "sac.mirror" in errors[0], r.output
+
+
+def test_arrival_rewards_are_symmetric_too():
+    """A steering controller flies both UAVs to the goal, so the arrival, window and
+    termination terms are exercised as well (random actions end in a collision)."""
+    env, twin = make_env(auto_reset=False, obstacles=0), make_env(auto_reset=False, obstacles=0)
+    m = Mirror.for_env(env.cfg)
+    placed = {**PLACED, "obstacles": []}
+    obs, obs_m = env.reset(scenario=placed), twin.reset(scenario=reflected(placed))
+    total = 0.0
+    while not env.done.all():
+        goal_left = obs[..., 5]  # body-frame "left" of the goal ("relative-tgo"): turn toward it
+        action = np.stack([np.full_like(goal_left, 0.2), np.clip(5.0 * goal_left, -1, 1)], axis=-1).astype(np.float64)
+        res, res_m = env.step(action), twin.step(m.reflect(obs, action)[1])
+        np.testing.assert_allclose(res.reward, res_m.reward, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(res.terms, res_m.terms, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(m.reflect(res.next_obs, action)[0], res_m.next_obs, atol=2e-6)
+        obs, obs_m, total = res.next_obs, res_m.next_obs, total + float(res.reward.sum())
+        if res.episodes is not None:
+            assert res.episodes.outcome.tolist() == res_m.episodes.outcome.tolist()
+            arrived = int(res.episodes.wingmen_arrived[0])
+    assert env.arrived.any() and arrived >= 0
