@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from pathlib import Path
 
 import h5py
@@ -88,6 +89,19 @@ def test_eval_table_shows_each_cell_on_one_line_with_its_failures(run_dir):
     assert failures_text({"fail_leader_collision": 0, "fail_leader_out": 0, "fail_timeout": 0, "fail_wingmen": 0}) == "-"
 
 
+def test_evaluations_stored_without_failure_counts_get_them_from_their_records(run_dir, tmp_path):
+    from swarmctl.store.evalstore import load_evals
+
+    run = tmp_path / "old"
+    shutil.copytree(run_dir, run)
+    out = eval_json("--run", str(run), "--episodes", "20", "--obstacles", "1,2", "--dt", "0.5", "--label", "old")
+    fail_keys = ("fail_leader_collision", "fail_leader_out", "fail_timeout", "fail_wingmen", "wingmen_lost")
+    with h5py.File(run / "run.h5", "r+") as f:  # as a run evaluated before session 21 stored it
+        f["eval/old"].attrs["summary_json"] = json.dumps([{k: v for k, v in c.items() if k not in fail_keys} for c in out])
+    with h5py.File(run / "run.h5", "r") as f:
+        assert load_evals(f)["old"]["cells"] == out
+
+
 def test_eval_is_deterministic_and_the_same_on_ray_workers(run_dir):
     args = ("--run", str(run_dir), "--episodes", "60", "--obstacles", "2", "--dt", "0.5", "--label", "w")
     here = eval_json(*args)
@@ -96,8 +110,6 @@ def test_eval_is_deterministic_and_the_same_on_ray_workers(run_dir):
 
 
 def test_eval_no_save_leaves_the_run_untouched_and_gives_the_same_numbers(run_dir, tmp_path):
-    import shutil
-
     args = ("--episodes", "10", "--obstacles", "1", "--dt", "0.5")
     copy = tmp_path / "copy"
     shutil.copytree(run_dir, copy)
@@ -248,8 +260,6 @@ REFERENCE = Path(__file__).resolve().parents[1] / "runs" / "reference"
 
 @pytest.mark.parametrize("ref", sorted(p.parent.parent.name for p in REFERENCE.glob("*/checkpoints/latest.pt")))
 def test_shipped_reference_runs_evaluate(ref, tmp_path):
-    import shutil
-
     copy = tmp_path / ref  # evaluate a copy: the test must not write into the repository
     shutil.copytree(REFERENCE / ref, copy)
     out = eval_json("--run", str(copy), "--episodes", "5", "--obstacles", "1", "--wingmen", "1,3")
