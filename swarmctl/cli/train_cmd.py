@@ -133,7 +133,7 @@ def _start_ray(address: Optional[str], workers: int, cpus_per_worker: float) -> 
     """Start or join Ray before the run is touched, so a bad --address changes nothing."""
     if workers == 0:
         return 0.0
-    from swarmctl.actors.pool import start_ray
+    from swarmctl.actors.cluster import start_ray
 
     return start_ray(address, workers, cpus_per_worker)
 
