@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmctl.env import EpisodeRecords
-from swarmctl.evaluation import _roll, chunk_plan
+from swarmctl.evaluation import chunk_plan, run_chunk
 from swarmctl.policy import load_policy
 from swarmctl.training import torch_threads
 
@@ -40,9 +40,10 @@ def held(act, k: int):
 
 
 def records(pol, dt: float, seed: int, episodes: int, hold: int = 1) -> EpisodeRecords:
-    """The evaluation episodes of `swarmctl eval` at `dt`, with actions held for `hold` steps."""
+    """The evaluation episodes of `swarmctl eval` at `dt`, with actions held for `hold` steps
+    (a fresh hold per chunk: each chunk's batch starts at step 0)."""
     env = replace(pol.cfg.env, dt=dt)
-    return EpisodeRecords.concat([_roll(held(pol.actor_fn(), hold), env, pol.cfg.reward, n, s, 0)[0]
+    return EpisodeRecords.concat([run_chunk(held(pol.actor_fn(), hold), env, pol.cfg.reward, n, s)
                                   for n, s in chunk_plan(episodes, seed)])
 
 

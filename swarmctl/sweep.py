@@ -21,9 +21,6 @@ from swarmctl.env import EpisodeRecords
 from swarmctl.errors import SwarmctlError
 from swarmctl.evaluation import evaluate_traced, trace_first
 
-SUMMARY_KEYS = ("wingmen", "obstacles", "episodes", "msr", "fkr", "fkr_leader_distance", "duration",
-                "path_length", "energy", "collisions", "abruptness", "fail_leader_collision", "fail_leader_out",
-                "fail_timeout", "fail_wingmen", "wingmen_lost")
 # Failed episodes by outcome (summary keys), in the order of `swarmctl.env.OUTCOMES[1:]`.
 FAIL_KEYS = ("fail_leader_collision", "fail_leader_out", "fail_timeout", "fail_wingmen")
 MAX_COUNT = 64
@@ -51,6 +48,14 @@ def parse_counts(text: str, flag: str, *, minimum: int) -> list[int]:
     return values
 
 
+def failure_counts(outcome: np.ndarray, wingmen_lost: np.ndarray) -> dict[str, int]:
+    """The summary's failure keys from episode records: outcome (k,) codes into
+    `swarmctl.env.OUTCOMES` counted per failure kind (FAIL_KEYS), and wingmen_lost (k,)
+    summed."""
+    fails = np.bincount(np.asarray(outcome, dtype=np.int64), minlength=len(FAIL_KEYS) + 1)[1:len(FAIL_KEYS) + 1]
+    return {**{key: int(n) for key, n in zip(FAIL_KEYS, fails)}, "wingmen_lost": int(np.sum(wingmen_lost))}
+
+
 def grid(wingmen: list[int], obstacles: list[int]) -> list[tuple[int, int]]:
     """Every (wingmen, obstacles) cell, wingmen-major."""
     return [(k, m) for k in wingmen for m in obstacles]
@@ -74,14 +79,13 @@ class CellResult:
         early, missed or lost), which add up to episodes - successes; wingmen_lost: wingmen
         that hit a zone or left the plane, summed over the episodes."""
         r = self.records
-        fails = np.bincount(np.asarray(r.outcome, dtype=np.int64), minlength=len(FAIL_KEYS) + 1)[1:]
         return {
             "wingmen": self.wingmen, "obstacles": self.obstacles, "episodes": len(r),
             "msr": float(r.success.mean()), "fkr": float(r.fkr.mean()),
             "fkr_leader_distance": float(r.fkr_leader_distance.mean()), "duration": float(r.steps.mean()),
             "path_length": float(r.path_length.mean()), "energy": float(r.energy.mean()),
             "collisions": int(r.collisions.sum()), "abruptness": float(r.abruptness.mean()),
-            **{key: int(n) for key, n in zip(FAIL_KEYS, fails)}, "wingmen_lost": int(np.sum(r.wingmen_lost)),
+            **failure_counts(r.outcome, r.wingmen_lost),
         }
 
 

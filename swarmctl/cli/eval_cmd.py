@@ -105,7 +105,6 @@ def table_of(summaries: list[dict], title: str) -> Table:
     return table
 
 
-
 def failures_text(summary: dict) -> str:
     """`C4 W6`: a cell's failed episodes by outcome, "-" when none (older stored summaries: "")."""
     if "fail_wingmen" not in summary:

@@ -56,4 +56,4 @@ def pick(
     out_console().print(table)
     tail = f"; copied to {copy}" if copy is not None else ""
     out_console().print(f"best: {ranked[0].run} ({ranked[0].score:.1%}){tail}. Report it on another seed, e.g. "
-                    f"swarmctl eval --run {copy or ranked[0].run} --wingmen 1..5 --seed 2026", markup=False, highlight=False)
+                        f"swarmctl eval --run {copy or ranked[0].run} --wingmen 1..5 --seed 2026", markup=False, highlight=False)

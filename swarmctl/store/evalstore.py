@@ -100,11 +100,9 @@ def load_evals(f: h5py.File) -> dict[str, dict]:
 def _with_failures(cell: dict, g: h5py.Group) -> dict:
     """A stored cell summary with the failure counts (`fail_*`, `wingmen_lost`) that summaries
     written before session 21 lack, counted from the cell's `outcome` and `wingmen_lost` records."""
-    from swarmctl.sweep import FAIL_KEYS
+    from swarmctl.sweep import failure_counts
 
     name = cell_name(cell["wingmen"], cell["obstacles"])
     if "fail_wingmen" in cell or name not in g or "outcome" not in g[name] or "wingmen_lost" not in g[name]:
         return cell
-    outcome = np.asarray(g[name]["outcome"][...], dtype=np.int64)
-    fails = np.bincount(outcome, minlength=len(FAIL_KEYS) + 1)[1:len(FAIL_KEYS) + 1]
-    return {**cell, **{k: int(n) for k, n in zip(FAIL_KEYS, fails)}, "wingmen_lost": int(g[name]["wingmen_lost"][...].sum())}
+    return {**cell, **failure_counts(g[name]["outcome"][...], g[name]["wingmen_lost"][...])}
