@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import platform
 import statistics
-from typing import Any
+import time
+from typing import Any, Callable, TypeVar
 
 import numpy as np
+
+T = TypeVar("T")
 
 
 def summarize(rates: list[float]) -> dict[str, Any]:
@@ -47,3 +51,33 @@ def machine_info() -> dict[str, Any]:
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
     }
+
+
+def timed(run: Callable[[float], T], budget: float) -> T:
+    """run(budget), with the garbage collector paused (as `timeit` does); returns what run returns."""
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return run(budget)
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def time_boxed(step: Callable[[], Any]) -> Callable[[float], tuple[int, float]]:
+    """A run(budget) calling step() until `budget` seconds have passed (at least once);
+    it returns (calls, seconds)."""
+
+    def run(budget: float) -> tuple[int, float]:
+        clock = time.perf_counter
+        n = 0
+        t0 = clock()
+        while True:
+            step()
+            n += 1
+            elapsed = clock() - t0
+            if elapsed >= budget:
+                return n, elapsed
+
+    return run

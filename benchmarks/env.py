@@ -33,16 +33,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import gc
 import json
 import sys
 import time
 import tracemalloc
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from common import machine_info, rounded, summarize  # benchmarks/common.py
+from common import machine_info, rounded, summarize, timed  # benchmarks/common.py
 from swarmctl.config import Config
 from swarmctl.env import SwarmEnv
 
@@ -68,18 +67,6 @@ def action_buffer(rng: np.random.Generator, n_envs: int, n_uavs: int, min_len: i
     per_step = n_envs * n_uavs * 2 * 8
     k = int(max(min_len, min(512, ACTION_BUFFER_BYTES // per_step)))
     return rng.uniform(-1.0, 1.0, size=(k, n_envs, n_uavs, 2))
-
-
-def timed(run: Callable[[float], tuple[int, int, float]], budget: float) -> tuple[int, int, float]:
-    """run(budget) -> (steps, episodes, seconds), with the garbage collector paused."""
-    gc.collect()
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        return run(budget)
-    finally:
-        if was_enabled:
-            gc.enable()
 
 
 class Batched:

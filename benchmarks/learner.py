@@ -71,16 +71,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import gc
 import json
 import sys
 import time
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 
-from common import machine_info as base_machine_info, rounded, summarize, usable_cpus  # benchmarks/common.py
+from common import machine_info as base_machine_info, rounded, summarize, time_boxed, timed, usable_cpus  # benchmarks/common.py
 from matmul_floor import gflop, products_step, update_products  # benchmarks/matmul_floor.py
 from naive_sac import Naive  # benchmarks/naive_sac.py
 from swarmctl.config import EnvConfig, SacConfig
@@ -118,35 +117,6 @@ def fill_replay(n_uavs: int, rng: np.random.Generator, n: int = REPLAY_FILL) -> 
     next_obs[~end] = np.roll(obs, -1, axis=0)[~end]  # rows chain as steps of one stream (n-step targets)
     replay.add(obs, action, reward, next_obs, terminated, truncated, valid)
     return replay
-
-
-def timed(run: Callable[[float], tuple[int, float]], budget: float) -> tuple[int, float]:
-    """run(budget) -> (updates, seconds), with the garbage collector paused."""
-    gc.collect()
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        return run(budget)
-    finally:
-        if was_enabled:
-            gc.enable()
-
-
-def time_boxed(step: Callable[[], Any]) -> Callable[[float], tuple[int, float]]:
-    """A run(budget) calling step() until `budget` seconds have passed (at least once)."""
-
-    def run(budget: float) -> tuple[int, float]:
-        clock = time.perf_counter
-        n = 0
-        t0 = clock()
-        while True:
-            step()
-            n += 1
-            elapsed = clock() - t0
-            if elapsed >= budget:
-                return n, elapsed
-
-    return run
 
 
 def n_params(modules) -> int:
