@@ -227,7 +227,8 @@ class RewardConfig:
     mission_reward: float = 1000.0  # P3
     reachstep_max: float = 200.0  # r_reachstep = max - slope * dt_i
     reachstep_slope: float = 20.0
-    tgo_cap: float = 10.0  # s: |t_go difference| is clipped to this (the paper leaves it unbounded)
+    tgo_cap: float = 10.0  # s: |t_go difference| is clipped to this in the dtgo reward (the paper leaves it unbounded)
+    tgo_obs_cap: float = 10.0  # s: the "relative-tgo" observation's t_go gap is clipped to +- this and divided by it
     tgo_speed_floor: float = 1.0  # m/s: closing speed floor in t_go = d / V_C
     slot_shaping: float = 0.05  # masac-ca+ only: the follow term also has -slot_shaping * |P_k - Q_k| (per m)
     leader: RoleReward = field(
@@ -260,6 +261,7 @@ class RewardConfig:
             "speed_tolerance",
             "stagnation_distance",
             "tgo_cap",
+            "tgo_obs_cap",
             "tgo_speed_floor",
         )
         _non_negative(self, "slot_shaping")

@@ -125,6 +125,9 @@ def config_from_dict(data: dict[str, Any]) -> Config:
     for (section, key), value in LEGACY_DEFAULTS.items():
         if isinstance(data.get(section), dict) and key not in data[section]:
             data[section][key] = value
+    reward = data.get("reward")
+    if isinstance(reward, dict) and "tgo_obs_cap" not in reward and "tgo_cap" in reward:
+        reward["tgo_obs_cap"] = reward["tgo_cap"]  # one knob clipped both before session 22
     return _merge(Config(), data, "")
 
 

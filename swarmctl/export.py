@@ -122,7 +122,7 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
         "relative-plus": {"plus fields": f"slot and nearest UAV in the body frame (forward, left) / {REL_SCALE:g} m; "
                           "leader_speed as speed; leader_heading_rel: leader heading minus own, wrapped, / pi"},
         "relative-tgo": {"leader_speed, tgo_gap": "wingmen: the leader's speed as speed; (t_go,leader - t_go,self) "
-                         f"clipped to +-{cfg.reward.tgo_cap:g} s, / {cfg.reward.tgo_cap:g} (Eq. 16); zeros for the leader"},
+                         f"clipped to +-{cfg.reward.tgo_obs_cap:g} s, / {cfg.reward.tgo_obs_cap:g} (Eq. 16); zeros for the leader"},
     }
     extras["relative-tgo2"] = extras["relative-tgo"] | {"obstacle2_forward, obstacle2_left": "second-nearest zone centre, "
                                                        f"body frame / {REL_SCALE:g} m (the nearest when only one zone is in play)"}

@@ -78,6 +78,31 @@ def test_relative_tgo_observation_shows_the_wingman_the_leaders_speed_and_t_go_g
     assert obs_fields("relative-tgo")[1][-2:] == ("leader_speed", "tgo_gap")
 
 
+def test_tgo_gap_observation_and_reward_have_their_own_caps():
+    # the wingman across the leader's path (V_C floored): a gap far beyond either cap
+    aside = {"x": 5000.0, "y": 3000.0, "heading": np.pi / 2, "speed": 150.0}
+    place = scenario(wingmen=[aside])
+    env = make_env(observation="relative-tgo", overrides=["reward.tgo_cap=30", "reward.tgo_obs_cap=20"])
+    obs = env.reset(scenario=place)
+    assert obs[0, 1, 11] == -1.0  # clipped at the observation's cap
+    from swarmctl.env.rewards import DTGO
+
+    assert env.step(np.zeros((1, 2, 2))).terms[0, 1, DTGO] == -100.0 * 30.0  # C7 times the reward's cap
+    close = make_env(observation="relative-tgo", overrides=["reward.tgo_obs_cap=20"]).reset(scenario=scenario())
+    np.testing.assert_allclose(close[0, 1, 11], (20.0 - 22.0) / 20.0, atol=1e-6)  # 2 s gap / 20 s
+
+
+def test_a_saved_config_without_tgo_obs_cap_observes_with_its_tgo_cap():
+    # before session 22 one knob clipped both; a run saved then evaluates as it was trained
+    from swarmctl.config import config_from_dict, to_dict
+
+    saved = to_dict(Config())
+    del saved["reward"]["tgo_obs_cap"]
+    saved["reward"]["tgo_cap"] = 30.0
+    assert config_from_dict(saved).reward.tgo_obs_cap == 30.0
+    assert config_from_dict(to_dict(Config())).reward.tgo_obs_cap == 10.0
+
+
 def test_relative_tgo2_observation_shows_the_second_nearest_zone():
     # leader at (5000, 4000) heading east; zones 1.5 km ahead (nearest) and 2.5 km to its left
     two = [{"x": 6500.0, "y": 4000.0, "radius": 200.0}, {"x": 5000.0, "y": 6500.0, "radius": 200.0}]

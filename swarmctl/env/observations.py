@@ -16,7 +16,7 @@ heading relative to the wingman's own, wrapped to (-pi, pi], / pi.
 
 "relative-tgo" (not in the paper): the "relative" layout and two more values, zeros for the
 leader; for a wingman the leader's speed (scaled as the leader's own) and the t_go gap of
-Eq. (16), (t_go,leader - t_go,self) clipped to +-tgo_cap and divided by it: what the
+Eq. (16), (t_go,leader - t_go,self) clipped to +-tgo_obs_cap and divided by it: what the
 wingman's dtgo reward compares, which the paper's wingman cannot see (> 0: the leader needs
 longer, slow down or wait).
 
@@ -172,7 +172,7 @@ def body_frame(vec: np.ndarray, heading: np.ndarray) -> np.ndarray:
 
 def _observe_tgo(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     """Fill columns 10, 11 of `out` (k, N, 12): zeros for the leader; the leader's scaled speed
-    and the clipped t_go gap (t_go,0 - t_go,k) / tgo_cap for wingman k (Eq. 16's t_go = d / V_C,
+    and the clipped t_go gap (t_go,0 - t_go,k) / tgo_obs_cap for wingman k (Eq. 16's t_go = d / V_C,
     V_C = max(v cos(phi), tgo_speed_floor), 0 once arrived)."""
     rc = env.reward_cfg
     pos, heading = env.pos[rows], env.heading[rows]
@@ -181,7 +181,7 @@ def _observe_tgo(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     tgo = time_to_go(norm2(to_goal), env.speed[rows], err, env.arrived[rows], rc.tgo_speed_floor)  # (k, N) s
     out[:, 0, 10:12] = 0.0
     out[:, 1:, 10] = out[:, :1, 3]
-    out[:, 1:, 11] = np.clip(tgo[:, :1] - tgo[:, 1:], -rc.tgo_cap, rc.tgo_cap) / rc.tgo_cap
+    out[:, 1:, 11] = np.clip(tgo[:, :1] - tgo[:, 1:], -rc.tgo_obs_cap, rc.tgo_obs_cap) / rc.tgo_obs_cap
 
 
 def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: np.ndarray, out: np.ndarray) -> None:
