@@ -229,7 +229,7 @@ class RewardConfig:
     reachstep_slope: float = 20.0
     tgo_cap: float = 10.0  # s: |t_go difference| is clipped to this in the dtgo reward (the paper leaves it unbounded)
     tgo_obs_cap: float = 10.0  # s: the "relative-tgo" observation's t_go gap is clipped to +- this and divided by it
-    tgo_speed_floor: float = 1.0  # m/s: closing speed floor in t_go = d / V_C
+    tgo_speed_floor: float = 100.0  # m/s: closing speed floor in t_go = d / V_C (the slowest UAV speed; 1 m/s before session 22)
     slot_shaping: float = 0.05  # masac-ca+ only: the follow term also has -slot_shaping * |P_k - Q_k| (per m)
     leader: RoleReward = field(
         default_factory=lambda: RoleReward(

@@ -67,7 +67,7 @@ def test_relative_observation_puts_goal_and_zone_in_the_body_frame():
 def test_relative_tgo_observation_shows_the_wingman_the_leaders_speed_and_t_go_gap():
     # leader 3 km from the goal at 150 m/s (t_go 20 s); wingman 3.3 km at 150 m/s (22 s)
     env = make_env(wingmen=2, observation="relative-tgo")
-    aside = {"x": 5000.0, "y": 3000.0, "heading": np.pi / 2, "speed": 150.0}  # flying across: V_C floored at 1 m/s
+    aside = {"x": 5000.0, "y": 3000.0, "heading": np.pi / 2, "speed": 150.0}  # flying across: V_C floored at 100 m/s
     obs = env.reset(scenario=scenario(wingmen=scenario()["wingmen"] + [aside]))
     assert obs.shape == (1, 3, 12) and env.state().shape == (1, 36)
     np.testing.assert_array_equal(obs[0, 0, 10:], 0.0)
@@ -79,8 +79,8 @@ def test_relative_tgo_observation_shows_the_wingman_the_leaders_speed_and_t_go_g
 
 
 def test_tgo_gap_observation_and_reward_have_their_own_caps():
-    # the wingman across the leader's path (V_C floored): a gap far beyond either cap
-    aside = {"x": 5000.0, "y": 3000.0, "heading": np.pi / 2, "speed": 150.0}
+    # a wingman 7 km out flying across (V_C floored): a gap far beyond either cap
+    aside = {"x": 1000.0, "y": 3000.0, "heading": np.pi / 2, "speed": 150.0}
     place = scenario(wingmen=[aside])
     env = make_env(observation="relative-tgo", overrides=["reward.tgo_cap=30", "reward.tgo_obs_cap=20"])
     obs = env.reset(scenario=place)

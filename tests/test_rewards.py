@@ -42,6 +42,7 @@ P = {"leader": 2000.0, "wingman": 1000.0}
 P2, P3 = 1500.0, 1000.0
 T_MAX = 10  # steps
 TGO_CAP = 10.0  # s (the library's bound on |dt_go|; the paper leaves it unbounded)
+TGO_FLOOR = 100.0  # m/s (the library's floor on the closing speed V_C; the paper has none)
 LEADER = dict(v_min=100.0, v_max=200.0, a_max=3.0, w_max=0.6)
 WINGMAN = dict(v_min=100.0, v_max=500.0, a_max=8.0, w_max=1.2)
 FAR_OBSTACLE = ((1000.0, 1000.0, 200.0),)
@@ -549,8 +550,8 @@ def test_termination_zero_on_leader_collision():
 
 
 def tgo(x, y, psi, v, goal):
-    """Eq. (16): t_go = |P - G| / V_C, V_C = v cos(phi), floored at 1 m/s by the library."""
-    return math.hypot(x - goal[0], y - goal[1]) / max(v * math.cos(heading_error(x, y, psi, goal)), 1.0)
+    """Eq. (16): t_go = |P - G| / V_C, V_C = v cos(phi), floored at TGO_FLOOR by the library."""
+    return math.hypot(x - goal[0], y - goal[1]) / max(v * math.cos(heading_error(x, y, psi, goal)), TGO_FLOOR)
 
 
 def test_dtgo_remaining_time_difference():
@@ -583,8 +584,22 @@ def test_dtgo_closing_speed_floor_when_flying_away():
     env = make_env()
     env.reset(scenario=scenario(uav(3000, 4000), [uav(3000, 3000, math.pi, 150.0)], goal=goal))
     res = env.step(zeros(2))
-    # cos(phi) < 0: V_C floored to 1 m/s -> t_go = distance in s, far beyond the cap.
+    # cos(phi) < 0: V_C floored -> t_go = distance / 100 m/s = 33 s, beyond the cap.
     assert term(res, 1, "dtgo") == pytest.approx(-C7 * TGO_CAP, rel=REL)
+
+
+def test_dtgo_floor_times_a_uav_that_turns_away_as_one_flying_in_at_the_slowest_speed():
+    # A wingman 1.5 km short of the goal flying away from it (a waiting loop): t_go = d / 100 m/s,
+    # 16.5 s after the step, against the leader's 19 s: a gap of 2.5 s, not "never arrives".
+    goal = (6000.0, 4000.0)
+    env = make_env()
+    env.reset(scenario=scenario(uav(3000, 4000), [uav(4500, 4000, math.pi, 150.0)], goal=goal))
+    res = env.step(zeros(2))
+    lead, wing = euler(3000, 4000, 0, 150), euler(4500, 4000, math.pi, 150, role=WINGMAN)
+    assert math.cos(heading_error(*wing[:3], goal)) < 0  # flying away
+    wing_tgo = math.hypot(wing[0] - goal[0], wing[1] - goal[1]) / TGO_FLOOR
+    assert wing_tgo == pytest.approx(16.5, abs=0.2) and tgo(*lead, goal) == pytest.approx(19.0, abs=0.2)
+    assert term(res, 1, "dtgo") == pytest.approx(-C7 * abs(wing_tgo - tgo(*lead, goal)), rel=REL)
 
 
 def test_dtgo_uses_zero_leader_tgo_after_leader_arrival():
