@@ -138,3 +138,14 @@ def test_results_best_seed_picks_on_the_validation_evaluation():
     # a group without validation evaluations everywhere falls back to Table 4
     assert best_seed({0: run([0.90, 0.90], [0.97, 0.95]), 1: run([0.99, 0.98])}) == 1
     assert best_seed({}) is None
+
+
+def test_tgo_study_reports_the_wingmans_timing_and_counts_only_failures_as_early_or_late():
+    r = json.loads(script_on_reference("tgo_study.py", "--episodes", "30", "--seed", "5", "--dt", "1").splitlines()[-1])
+    assert r["tgo_cap"] == 10.0 and r["dt"] == 1.0
+    for share in ("success", "wingman_arrived", "gap_beyond_cap", "wingman_heading_away", "wingman_at_min_speed"):
+        assert 0.0 <= r[share] <= 1.0
+    # an arrival a window or more off the leader's fails the episode
+    assert r["early"] + r["late"] <= round((1.0 - r["success"]) * 30)
+    assert 100.0 <= r["wingman_speed_median"] <= 500.0 and 100.0 <= r["leader_speed_median"] <= 200.0
+    assert r["wingman_goal_distance_at_leader_arrival_median"] >= 0.0
