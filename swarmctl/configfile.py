@@ -107,13 +107,15 @@ def _deep_update(dst: dict[str, Any], src: dict[str, Any]) -> None:
             dst[key] = value
 
 
-# Keys added after runs were first saved, with the value that every run saved without them used.
-LEGACY_DEFAULTS = {
+# Keys added after runs were first saved, with the value that every run saved without them used
+# (or a function of the saved section giving it).
+LEGACY_DEFAULTS: dict[tuple[str, str], Any] = {
     ("sac", "n_step"): 1,  # 3-step targets became the default in session 5
     ("env", "observation"): "paper",  # the relative observation became the default in session 7
     ("sac", "policy_avg_tau"): 0.0,  # the averaged evaluation actor became the default in session 7
     ("sac", "critic_norm"): False,  # layer-normalised critics became the default in session 8
     ("sac", "backward"): "autograd",  # the fused (hand-written) backward became the default in session 11
+    ("reward", "tgo_obs_cap"): lambda reward: reward.get("tgo_cap", 10.0),  # one knob clipped both before session 22
 }
 
 
@@ -124,10 +126,7 @@ def config_from_dict(data: dict[str, Any]) -> Config:
     data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
     for (section, key), value in LEGACY_DEFAULTS.items():
         if isinstance(data.get(section), dict) and key not in data[section]:
-            data[section][key] = value
-    reward = data.get("reward")
-    if isinstance(reward, dict) and "tgo_obs_cap" not in reward and "tgo_cap" in reward:
-        reward["tgo_obs_cap"] = reward["tgo_cap"]  # one knob clipped both before session 22
+            data[section][key] = value(data[section]) if callable(value) else value
     return _merge(Config(), data, "")
 
 
