@@ -19,27 +19,36 @@ VAL_SEED=${VAL_SEED:-9001}  # picks the seed to ship (scripts/results.py best_se
 # the body frame and an averaged evaluation actor (`sac.policy_avg_tau = 0.001`), both session
 # 7, layer-normalised critics (`sac.critic_norm = true`, session 8), and the wingman's collision
 # penalty -1500 with the leader's speed and t_go gap in its observation
-# (`env.observation = "relative-tgo"`, session 9); docs/model.md deviations 31-35.
-# MASAC-CA is trained with the defaults (masac-ca-s*) and five ablations: session 8's
-# defaults (masac-ca-s8-s*); session 7's, also plain critics (masac-ca-nonorm-s*); session
-# 5-6's, also the paper's observation and the live actor (masac-ca-paperobs-s*); the paper as
-# written, that and one-step targets (masac-ca-1step-s*); and session 7's defaults on 1..5
-# zones per training episode (masac-ca-mixed-s*, configs/mixed-density.toml). masac-ca+ (its
-# 16-value "relative-plus" observation) is trained with the defaults (masac-ca+-s*, session 10)
-# and with session 8's, i.e. Table 2's wingman P1 of -500 (masac-ca+-s8-s*); masac-ca-dtgo-s*
-# doubles the wingman's t_go weight (session 12); masac-ca-compiled-s* are the defaults with
-# the update through torch.compile (`sac.backward = "compiled"`, session 14: the same update in
-# other rounding; its best seed is shipped as runs/reference/masac-ca-compiled). The
-# baselines come twice: masac-s* and maddpg-s* as trained before sessions 5-9 (one-step targets, the paper's observation, plain
-# critics, the live actor and Table 2's P1; BASELINE_SET="" trains them with the defaults), and
-# like for like with the defaults, masac-defaults-s* (session 10) and maddpg-defaults-s*
-# (session 12; `sac.backward` does not apply to MADDPG), which are the ones shipped as
-# runs/reference/masac and runs/reference/maddpg (scripts/ship_reference.py).
-# Every SAC group but masac-ca and masac-ca-dtgo was trained with the autograd update
-# (sac.backward = "autograd"; the fused one, the same update in other floating-point rounding,
-# is the default since session 11, and masac-ca-s* are its runs), so AG keeps them bit-for-bit; AG="" retrains
-# them with the default. masac-ca-autograd-s* are masac-ca with it (session 9's runs).
+# (`env.observation = "relative-tgo"`, session 9); docs/model.md deviations 31-35; and t_go's
+# closing-speed floor at the slowest speed, 100 m/s (session 22, deviation 9).
+# MASAC-CA is trained with the defaults (masac-ca-s*; session 22's t_go floor, see F1 below)
+# and ablations, all with the 1 m/s floor they had: the defaults before session 22
+# (masac-ca-floor1-s*, session 11's runs), session 8's defaults (masac-ca-s8-s*); session 7's,
+# also plain critics (masac-ca-nonorm-s*); session 5-6's, also the paper's observation and the
+# live actor (masac-ca-paperobs-s*); the paper as written, that and one-step targets
+# (masac-ca-1step-s*); session 7's defaults on 1..5 zones per training episode
+# (masac-ca-mixed-s*, configs/mixed-density.toml); twice the wingman's t_go weight
+# (masac-ca-dtgo-s*, session 12); the update through torch.compile (masac-ca-compiled-s*,
+# session 14: the same update in other rounding; its best seed is shipped as
+# runs/reference/masac-ca-compiled). masac-ca+ (its 16-value "relative-plus" observation) is
+# trained with the defaults (masac-ca+-s*), as before session 22 (masac-ca+-floor1-s*, session
+# 10) and with session 8's, i.e. Table 2's wingman P1 of -500 (masac-ca+-s8-s*). The baselines
+# come three times: masac-s* and maddpg-s* as trained before sessions 5-9 (one-step targets,
+# the paper's observation, plain critics, the live actor and Table 2's P1; BASELINE_SET=""
+# trains them with the defaults); like for like with the defaults, masac-defaults-s* and
+# maddpg-defaults-s* (session 23), the ones shipped as runs/reference/masac and
+# runs/reference/maddpg (scripts/ship_reference.py); and so before session 22
+# (masac-defaults-floor1-s*, session 10; maddpg-defaults-floor1-s*, session 12).
+# The SAC groups trained before session 23, but masac-ca-floor1, masac-ca-dtgo and
+# masac-ca-compiled, used the autograd update (sac.backward = "autograd"; the fused one, the
+# same update in other floating-point rounding, is the default since session 11), so AG keeps
+# them bit-for-bit; AG="" retrains them with the default. masac-ca-autograd-s* are
+# masac-ca-floor1 with it (session 9's runs). `sac.backward` does not apply to MADDPG.
 AG=${AG-"--set sac.backward=autograd"}
+# F1 keeps the groups trained before session 22 made t_go's closing-speed floor 100 m/s
+# (reward.tgo_speed_floor; docs/model.md deviation 9) at the 1 m/s they were trained with,
+# bit-for-bit; F1="" retrains them with the floor.
+F1=${F1-"--set reward.tgo_speed_floor=1"}
 P500="--set reward.wingman.collision_penalty=-500"
 S8="--set env.observation=relative $P500"
 S7="$S8 --set sac.critic_norm=false"
@@ -51,15 +60,16 @@ mkdir -p "$OUT" docs/figures
 #    A job is "name algo seed extra-options"; masac-ca+ (not in the paper) trains with 2 wingmen.
 jobs=()
 for seed in $SEEDS; do
-  jobs+=("masac-ca masac-ca $seed" "masac-ca-autograd masac-ca $seed $AG" "masac-ca-s8 masac-ca $seed $S8 $AG"
-         "masac-ca-nonorm masac-ca $seed $S7 $AG" "masac-ca-paperobs masac-ca $seed $PAPER $AG"
-         "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER $AG"
-         "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7 $AG"
-         "masac-ca-dtgo masac-ca $seed --set reward.wingman.weights.dtgo=0.006"
-         "masac-ca-compiled masac-ca $seed --set sac.backward=compiled"
-         "masac masac $seed $BASELINE_SET $AG" "masac-defaults masac $seed $AG" "maddpg maddpg $seed $BASELINE_SET"
-         "maddpg-defaults maddpg $seed"
-         "masac-ca+ masac-ca+ $seed --wingmen 2 $AG" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG")
+  jobs+=("masac-ca masac-ca $seed" "masac-ca+ masac-ca+ $seed --wingmen 2" "masac-defaults masac $seed" "maddpg-defaults maddpg $seed"
+         "masac-ca-floor1 masac-ca $seed $F1" "masac-ca-autograd masac-ca $seed $AG $F1" "masac-ca-s8 masac-ca $seed $S8 $AG $F1"
+         "masac-ca-nonorm masac-ca $seed $S7 $AG $F1" "masac-ca-paperobs masac-ca $seed $PAPER $AG $F1"
+         "masac-ca-1step masac-ca $seed --set sac.n_step=1 $PAPER $AG $F1"
+         "masac-ca-mixed masac-ca $seed --config configs/mixed-density.toml $S7 $AG $F1"
+         "masac-ca-dtgo masac-ca $seed --set reward.wingman.weights.dtgo=0.006 $F1"
+         "masac-ca-compiled masac-ca $seed --set sac.backward=compiled $F1"
+         "masac masac $seed $BASELINE_SET $AG $F1" "masac-defaults-floor1 masac $seed $AG $F1" "maddpg maddpg $seed $BASELINE_SET $F1"
+         "maddpg-defaults-floor1 maddpg $seed $F1"
+         "masac-ca+-floor1 masac-ca+ $seed --wingmen 2 $AG $F1" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG $F1")
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

@@ -47,7 +47,9 @@ def collect(root: Path) -> dict:
             wall = float(f["counters"].attrs.get("wall_time", np.nan))
         out[algo][seed] = {"evals": evals, "wall_time": wall, "success_last_100": float(success[-100:].mean()) if len(success) else None,
                            "episodes": int(len(success))}
-    order = ["masac-ca", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step", "masac-ca-mixed", "masac-ca-dtgo", "masac-ca-compiled", "masac-ca+", "masac-ca+-s8", "masac", "masac-defaults", "maddpg", "maddpg-defaults", "random"]
+    order = ["masac-ca", "masac-ca-floor1", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step",
+             "masac-ca-mixed", "masac-ca-dtgo", "masac-ca-compiled", "masac-ca+", "masac-ca+-floor1", "masac-ca+-s8", "masac",
+             "masac-defaults", "masac-defaults-floor1", "maddpg", "maddpg-defaults", "maddpg-defaults-floor1", "random"]
     return {a: dict(sorted(out[a].items())) for a in sorted(out, key=lambda a: (order.index(a) if a in order else 9, a))}
 
 

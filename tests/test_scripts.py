@@ -149,3 +149,26 @@ def test_tgo_study_reports_the_wingmans_timing_and_counts_only_failures_as_early
     assert r["early"] + r["late"] <= round((1.0 - r["success"]) * 30)
     assert 100.0 <= r["wingman_speed_median"] <= 500.0 and 100.0 <= r["leader_speed_median"] <= 200.0
     assert r["wingman_goal_distance_at_leader_arrival_median"] >= 0.0
+
+
+def test_ship_reference_keeps_a_better_shipped_run_unless_told_to_replace(tmp_path):
+    """scripts/ship_reference.py pools a group with its *-floor1 runs under one name and never
+    replaces a shipped reference by a run that is worse on the validation seed (the shipped
+    references carry their `validation` evaluation: masac-ca 95.0 %, masac-ca-compiled 98.6 %)."""
+    import shutil
+
+    ref = ROOT / "runs" / "reference"
+    root, dest = tmp_path / "repro", tmp_path / "reference"
+    shutil.copytree(ref / "masac-ca", root / "masac-ca-s0")
+    shutil.copytree(ref / "masac-ca-compiled", root / "masac-ca-floor1-s3")  # pooled with masac-ca, better
+    cmd = [sys.executable, str(ROOT / "scripts" / "ship_reference.py"), str(root), "--dest", str(dest)]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout
+    assert "masac-ca: " + str(root / "masac-ca-floor1-s3") in out and sorted(p.name for p in dest.iterdir()) == ["masac-ca"]
+    shutil.rmtree(root / "masac-ca-floor1-s3")  # now the folder's best (95.0 %) is worse than the shipped one
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout
+    assert "masac-ca: kept" in out
+    with open(dest / "masac-ca" / "config.toml") as f:
+        assert 'backward = "compiled"' in f.read()
+    out = subprocess.run([*cmd, "--replace"], capture_output=True, text=True, timeout=300, check=True).stdout
+    with open(dest / "masac-ca" / "config.toml") as f:
+        assert "masac-ca: " + str(root / "masac-ca-s0") in out and 'backward = "compiled"' not in f.read()
