@@ -154,21 +154,28 @@ def test_tgo_study_reports_the_wingmans_timing_and_counts_only_failures_as_early
 def test_ship_reference_keeps_a_better_shipped_run_unless_told_to_replace(tmp_path):
     """scripts/ship_reference.py pools a group with its *-floor1 runs under one name and never
     replaces a shipped reference by a run that is worse on the validation seed (the shipped
-    references carry their `validation` evaluation: masac-ca 95.0 %, masac-ca-compiled 98.6 %)."""
+    references carry their `validation` evaluation)."""
     import shutil
 
+    from ship_reference import validation_score
+
     ref = ROOT / "runs" / "reference"
+    worse, better = sorted([ref / "masac", ref / "masac-ca-compiled"], key=validation_score)
+    assert validation_score(worse) < validation_score(better)
     root, dest = tmp_path / "repro", tmp_path / "reference"
-    shutil.copytree(ref / "masac-ca", root / "masac-ca-s0")
-    shutil.copytree(ref / "masac-ca-compiled", root / "masac-ca-floor1-s3")  # pooled with masac-ca, better
+    shutil.copytree(worse, root / "masac-ca-s0")
+    shutil.copytree(better, root / "masac-ca-floor1-s3")  # pooled with masac-ca
     cmd = [sys.executable, str(ROOT / "scripts" / "ship_reference.py"), str(root), "--dest", str(dest)]
+
+    def shipped_from() -> Path:
+        config = (dest / "masac-ca" / "config.toml").read_text()
+        return next(src for src in (worse, better) if (src / "config.toml").read_text() == config)
+
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout
     assert "masac-ca: " + str(root / "masac-ca-floor1-s3") in out and sorted(p.name for p in dest.iterdir()) == ["masac-ca"]
-    shutil.rmtree(root / "masac-ca-floor1-s3")  # now the folder's best (95.0 %) is worse than the shipped one
+    assert shipped_from() == better
+    shutil.rmtree(root / "masac-ca-floor1-s3")  # now the folder's best is worse than the shipped one
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout
-    assert "masac-ca: kept" in out
-    with open(dest / "masac-ca" / "config.toml") as f:
-        assert 'backward = "compiled"' in f.read()
+    assert "masac-ca: kept" in out and shipped_from() == better
     out = subprocess.run([*cmd, "--replace"], capture_output=True, text=True, timeout=300, check=True).stdout
-    with open(dest / "masac-ca" / "config.toml") as f:
-        assert "masac-ca: " + str(root / "masac-ca-s0") in out and 'backward = "compiled"' not in f.read()
+    assert "masac-ca: " + str(root / "masac-ca-s0") in out and shipped_from() == worse
