@@ -71,18 +71,21 @@ def fmt(stat, scale: float) -> str:
     return f"{mean * scale:.1f} ± {std * scale:.1f}" if n > 1 else f"{mean * scale:.1f}"
 
 
+def run_score(evals: dict, label: str) -> tuple[float, float] | None:
+    """(mean MSR, mean FKR) over the cells of a run's evaluation `label`, or None if it has none."""
+    ev = evals.get(label)
+    if not ev:
+        return None
+    return float(np.mean([c["msr"] for c in ev["cells"]])), float(np.mean([c["fkr"] for c in ev["cells"]]))
+
+
 def best_seed(runs: dict) -> int | None:
     """The seed whose rows of its `validation` evaluation (eval seed 9001, never reported) have
     the highest mean MSR (ties: higher mean FKR), or, for a group with no validation
     evaluations, of its Table 4 rows. Picking on the validation seed keeps the picked run's
     Table 4 (seed 2026) an honest estimate of what the pick flies."""
     label = "validation" if runs and all(r["evals"].get("validation") for r in runs.values()) else "table4"
-    scored = []
-    for seed, r in runs.items():
-        ev = r["evals"].get(label)
-        if ev:
-            cells = ev["cells"]
-            scored.append((np.mean([c["msr"] for c in cells]), np.mean([c["fkr"] for c in cells]), -seed, seed))
+    scored = [(*score, -seed, seed) for seed, r in runs.items() if (score := run_score(r["evals"], label))]
     return max(scored)[-1] if scored else None
 
 

@@ -13,13 +13,10 @@ with fewer groups never ships a worse policy; `--replace` ships the folder's bes
 """
 
 import argparse
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
-import numpy as np
+from results import best_seed, collect, run_score  # scripts/results.py
 
 from swarmctl.store.evalstore import load_evals
 from swarmctl.store.reference import write_reference
@@ -33,10 +30,7 @@ SHIP_AS = {"masac-defaults": "masac", "maddpg-defaults": "maddpg", "masac-ca-flo
 def validation_score(run_dir: Path) -> tuple[float, float] | None:
     """(mean MSR, mean FKR) over the cells of the run's `validation` evaluation, or None."""
     with h5py.File(run_dir / "run.h5", "r", locking=False) as f:
-        ev = load_evals(f).get("validation")
-    if not ev:
-        return None
-    return float(np.mean([c["msr"] for c in ev["cells"]])), float(np.mean([c["fkr"] for c in ev["cells"]]))
+        return run_score(load_evals(f), "validation")
 
 
 def main() -> None:
@@ -45,14 +39,12 @@ def main() -> None:
     ap.add_argument("--dest", type=Path, default=Path("runs/reference"))
     ap.add_argument("--replace", action="store_true", help="ship the folder's best even where the shipped run is better")
     args = ap.parse_args()
-    out = subprocess.run([sys.executable, str(Path(__file__).with_name("results.py")), str(args.root), "--json"],
-                         capture_output=True, text=True, check=True).stdout
     best: dict[str, tuple] = {}  # name -> (score, run dir)
-    for algo, info in json.loads(out).items():
-        if algo in NOT_SHIPPED or info["best_seed"] is None:
+    for algo, runs in collect(args.root).items():
+        seed = best_seed(runs)
+        if algo in NOT_SHIPPED or seed is None:
             continue
-        src = args.root / f"{algo}-s{info['best_seed']}"
-        cand = (validation_score(src) or (-1.0, -1.0), str(src))
+        cand = (run_score(runs[seed]["evals"], "validation") or (-1.0, -1.0), str(args.root / f"{algo}-s{seed}"))
         name = SHIP_AS.get(algo, algo)
         best[name] = max(best.get(name, cand), cand)
     for name, (score, src) in best.items():
