@@ -2,12 +2,16 @@
 
     python scripts/eval_study.py hold RUN [RUN ...] [--seed 12345] [--episodes 100]
     python scripts/eval_study.py spread RUN [RUN ...] [--seed 2026] [--episodes 500]
+    python scripts/eval_study.py ensemble RUN [RUN ...] [--seed 2026] [--episodes 300] [--combine median]
 
 `hold`: per run, the deterministic MSR at dt 1, at dt 0.1 with the policy acting every step
 (the protocol of `swarmctl eval`) and at dt 0.1 with each action held for ten steps (the
 policy decides once a second, as in training); one JSON line per run, then the means.
 `spread`: every run on the same evaluation episodes at dt 0.1; prints how many episodes
 fail in k of the runs, next to what independent failures at the mean rate would give.
+`ensemble` (session 24): the runs flown as one policy, every UAV's action each step the
+mean or the median over the runs' deterministic actions (each run's averaged actor), on the
+same episodes as each run alone; the runs must share one configuration's observation.
 Both use the episodes of `swarmctl eval --seed S --episodes N` (swarmctl.evaluation).
 """
 
@@ -47,12 +51,20 @@ def records(pol, dt: float, seed: int, episodes: int, hold: int = 1) -> EpisodeR
                                   for n, s in chunk_plan(episodes, seed)])
 
 
+def combined(pols, how: str):
+    """One policy from several: obs (n, N, D) -> the mean or median over the policies'
+    deterministic actions (n, N, 2), taken per UAV and action component."""
+    reduce = {"mean": np.mean, "median": np.median}[how]
+    return lambda obs: reduce(np.stack([p.act(obs) for p in pols]), axis=0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("study", choices=("hold", "spread"))
+    ap.add_argument("study", choices=("hold", "spread", "ensemble"))
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--seed", type=int)
     ap.add_argument("--episodes", type=int)
+    ap.add_argument("--combine", choices=("mean", "median"), default="median", help="ensemble: how the actions are combined")
     a = ap.parse_args()
     torch_threads()
     if a.study == "hold":
@@ -63,6 +75,17 @@ def main() -> None:
             rows.append(row)
             print(json.dumps({"run": str(run), "dt1": row[0], "dt0.1": row[1], "dt0.1_held10": row[2]}))
         print(json.dumps({"mean": dict(zip(("dt1", "dt0.1", "dt0.1_held10"), np.mean(rows, axis=0).round(4).tolist()))}))
+        return
+    if a.study == "ensemble":
+        seed, eps = a.seed or 2026, a.episodes or 300
+        pols = [load_policy(run) for run in a.runs]
+        env = replace(pols[0].cfg.env, dt=0.1)
+        alone = [float(EpisodeRecords.concat([run_chunk(p.actor_fn(), env, pols[0].cfg.reward, n, s)
+                                               for n, s in chunk_plan(eps, seed)]).success.mean()) for p in pols]
+        together = EpisodeRecords.concat([run_chunk(combined(pols, a.combine), env, pols[0].cfg.reward, n, s)
+                                          for n, s in chunk_plan(eps, seed)])
+        print(json.dumps({"runs": len(pols), "combine": a.combine, "episodes": eps, "msr_alone": alone,
+                          "msr_alone_mean": round(float(np.mean(alone)), 4), "msr_ensemble": float(together.success.mean())}))
         return
     seed, eps = a.seed or 2026, a.episodes or 500
     fails = np.array([~records(load_policy(run), 0.1, seed, eps).success for run in a.runs])  # (runs, episodes)

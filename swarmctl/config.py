@@ -292,6 +292,7 @@ class SacConfig:
     bf16: bool = False  # bfloat16 matmuls (weights, optimiser, losses stay fp32): every product with autograd, the hidden ones with "compiled"
     backward: str = "fused"  # "fused" | "autograd" | "compiled": hand-written backward passes, the same update, faster; "compiled" runs them through torch.compile (learner/fused.py)
     mirror: bool = False  # reflect a random half of each sampled batch (y -> H - y; learner/mirror.py); one wingman only (not in the paper)
+    lr_final: float = 1.0  # < 1: actor and critic learning rates fall linearly over the run's episodes to this fraction (alpha's stays; not in the paper)
 
     def __post_init__(self) -> None:
         _positive(self, "actor_lr", "critic_lr", "alpha_lr", "init_std", "initial_alpha", "ou_dt")
@@ -304,6 +305,8 @@ class SacConfig:
         _check(self.n_step >= 1, "n_step", f"must be >= 1, got {self.n_step}")
         _check(0 <= self.policy_avg_tau <= 1, "policy_avg_tau", f"must be in [0, 1], got {self.policy_avg_tau}")
         _check(self.backward in BACKWARDS, "backward", f"must be one of {BACKWARDS}, got {self.backward!r}")
+        _check(0 <= self.lr_final <= 1, "lr_final", f"must be in [0, 1], got {self.lr_final}")
+        _check(self.lr_final == 1 or self.backward != "compiled", "lr_final", "needs sac.backward = 'fused' or 'autograd' (the compiled step is specialised to its learning rates)")
         _check(not (self.bf16 and self.backward == "fused"), "bf16", "needs sac.backward = 'autograd' or 'compiled' (the fused update is float32)")
 
 

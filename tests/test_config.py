@@ -65,6 +65,8 @@ def test_configs_are_frozen():
         ("env.scenario=moon", "env.scenario"),
         ("sac.gamma=1.5", "sac.gamma"),
         ("sac.n_step=0", "sac.n_step"),
+        ("sac.lr_final=1.5", "sac.lr_final"),
+        ("sac.lr_final=-0.1", "sac.lr_final"),
         ("train.snapshot_every=-1", "train.snapshot_every"),
         ("distributed.transport=pigeon", "distributed.transport"),
         ("reward.leader.collision_penalty=500", "reward.leader.collision_penalty"),

@@ -140,6 +140,15 @@ def test_results_best_seed_picks_on_the_validation_evaluation():
     assert best_seed({}) is None
 
 
+@pytest.mark.parametrize("combine", ["mean", "median"])
+def test_an_ensemble_of_copies_of_one_run_flies_as_that_run(combine):
+    # the same run twice: the mean and the median of equal actions are those actions
+    ref = str(ROOT / "runs" / "reference" / "masac-ca")
+    cmd = [sys.executable, str(ROOT / "scripts" / "eval_study.py"), "ensemble", ref, ref, "--episodes", "20", "--seed", "3", "--combine", combine]
+    r = json.loads(subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout.splitlines()[-1])
+    assert r["runs"] == 2 and r["msr_alone"][0] == r["msr_alone"][1] == r["msr_ensemble"]
+
+
 def test_tgo_study_reports_the_wingmans_timing_and_counts_only_failures_as_early_or_late():
     r = json.loads(script_on_reference("tgo_study.py", "--episodes", "30", "--seed", "5", "--dt", "1").splitlines()[-1])
     assert r["tgo_cap"] == 10.0 and r["dt"] == 1.0

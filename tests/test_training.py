@@ -82,6 +82,27 @@ def test_resume_continues_identically(tmp_path):
         run.close()
 
 
+def test_learning_rates_decay_over_the_episodes_and_resume_keeps_the_schedule(tmp_path):
+    decay = ("sac.lr_final=0.1",)
+    Trainer.create(small_cfg("masac-ca", 9, *decay), tmp_path / "straight").run()
+    Trainer.create(small_cfg("masac-ca", 9), tmp_path / "constant").run()
+    split = Trainer.create(small_cfg("masac-ca", 9, *decay), tmp_path / "split")
+    split.run(should_stop=lambda: split.episodes >= 6)
+    ck = load_checkpoint(tmp_path / "split" / "checkpoints" / "latest.pt")
+    assert ck["counters"]["episodes"] == 6
+    # the rates of the 6th episode's updates (5 recorded before it): 1 - 0.9 * 5 / 9 of Table 1's
+    lrs = {k: ck["learner"][k]["param_groups"][0]["lr"] for k in ("actor_opt", "qf_opt", "vf_opt", "alpha_opt")}
+    assert lrs == pytest.approx({"actor_opt": 1e-3 * 0.5, "qf_opt": 3e-3 * 0.5, "vf_opt": 3e-3 * 0.5, "alpha_opt": 3e-4})
+    Trainer.resume(tmp_path / "split").run()
+    straight = episodes_of(tmp_path / "straight")
+    assert_same_records(straight, episodes_of(tmp_path / "split"))
+    final = load_checkpoint(tmp_path / "straight" / "checkpoints" / "latest.pt")["learner"]
+    assert final["actor_opt"]["param_groups"][0]["lr"] == pytest.approx(1e-3 * 0.2)  # 1 - 0.9 * 8 / 9
+    constant = load_checkpoint(tmp_path / "constant" / "checkpoints" / "latest.pt")["learner"]
+    assert constant["actor_opt"]["param_groups"][0]["lr"] == 1e-3
+    assert not np.array_equal(constant["actor"]["weights.0"], final["actor"]["weights.0"])
+
+
 def test_checkpoint_restores_identical_actions(tmp_path):
     trainer = Trainer.create(small_cfg(episodes=4), tmp_path / "r")
     trainer.run()

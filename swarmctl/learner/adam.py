@@ -99,6 +99,18 @@ def adam_elementwise(s: AdamState, h: AdamHyper, grads: list[torch.Tensor]) -> N
         p.sub_(step_size * m / (v.sqrt() / bias2_sqrt + h.eps))  # p <- p - lr m_hat / (sqrt(v_hat) + eps)
 
 
+def lr_scale(progress: float, final: float) -> float:
+    """The learning-rate factor of a linear decay (`sac.lr_final`): 1 at progress 0 (the
+    run's first episode), `final` at progress 1 (its last), progress clipped to [0, 1]."""
+    return 1.0 - (1.0 - final) * min(max(progress, 0.0), 1.0)
+
+
+def set_lr(opt: torch.optim.Optimizer, lr: float) -> None:
+    """Set every param group's learning rate of `opt` (read by the next step)."""
+    for group in opt.param_groups:
+        group["lr"] = lr
+
+
 def adam_step(opt: torch.optim.Optimizer) -> None:
     """`opt.step()` of a one-group fused `torch.optim.Adam` from its parameters' `.grad`,
     without its Python bookkeeping (same kernel, same state)."""

@@ -15,6 +15,7 @@ import torch
 
 from swarmctl.config import SacConfig
 from swarmctl.env.observations import OBS_DIM
+from swarmctl.learner.adam import set_lr
 from swarmctl.learner.batch import N_ROLES, RoleBatch
 from swarmctl.learner.nets import StackedMLP, export_weights, import_weights
 
@@ -104,6 +105,11 @@ class MaddpgLearner:
         self.updates += 1
         with torch.no_grad():
             return MaddpgStats(*torch.stack([critic_loss, actor_loss, _masked_mean(q, w)]).numpy())
+
+    def set_lr_scale(self, scale: float) -> None:
+        """Actor and critic learning rates become the configured ones times `scale` (`sac.lr_final`)."""
+        set_lr(self.actor_opt, self.cfg.actor_lr * scale)
+        set_lr(self.critic_opt, self.cfg.critic_lr * scale)
 
     def state_dict(self) -> dict:
         """Networks, targets, optimisers and generator state, to continue training identically."""

@@ -17,6 +17,7 @@ import torch
 
 from swarmctl.config import SacConfig
 from swarmctl.env.observations import OBS_DIM
+from swarmctl.learner.adam import set_lr
 from swarmctl.learner.batch import N_ROLES, RoleBatch
 from swarmctl.learner.fused import fused_update
 from swarmctl.learner.nets import StackedMLP, actor_head, export_weights, import_weights, squashed_gaussian
@@ -173,6 +174,13 @@ class SacLearner:
             return torch.stack(
                 [qf_loss, vf_loss, actor_loss, alpha_loss, self.log_alpha.exp(), -_masked_mean(log_pi, w), _masked_mean(q[:, 0], w)]
             )
+
+    def set_lr_scale(self, scale: float) -> None:
+        """Actor and critic learning rates become Table 1's times `scale` (`sac.lr_final`);
+        alpha's stays. Checkpoints keep the current rates (Adam's param groups)."""
+        set_lr(self.actor_opt, self.cfg.actor_lr * scale)
+        set_lr(self.qf_opt, self.cfg.critic_lr * scale)
+        set_lr(self.vf_opt, self.cfg.critic_lr * scale)
 
     # ------------------------------------------------------------------ state
 
