@@ -12,7 +12,7 @@ fail in k of the runs, next to what independent failures at the mean rate would 
 `ensemble` (session 24): the runs flown as one policy, every UAV's action each step the
 mean or the median over the runs' deterministic actions (each run's averaged actor), on the
 same episodes as each run alone; the runs must share one configuration's observation.
-Both use the episodes of `swarmctl eval --seed S --episodes N` (swarmctl.evaluation).
+All three use the episodes of `swarmctl eval --seed S --episodes N` (swarmctl.evaluation).
 """
 
 from __future__ import annotations
@@ -43,11 +43,12 @@ def held(act, k: int):
     return f
 
 
-def records(pol, dt: float, seed: int, episodes: int, hold: int = 1) -> EpisodeRecords:
-    """The evaluation episodes of `swarmctl eval` at `dt`, with actions held for `hold` steps
-    (a fresh hold per chunk: each chunk's batch starts at step 0)."""
+def records(pol, dt: float, seed: int, episodes: int, hold: int = 1, act=None) -> EpisodeRecords:
+    """The evaluation episodes of `swarmctl eval` at `dt` in `pol`'s configuration, flown by
+    `act` (default: `pol`'s own policy) with actions held for `hold` steps (a fresh hold per
+    chunk: each chunk's batch starts at step 0)."""
     env = replace(pol.cfg.env, dt=dt)
-    return EpisodeRecords.concat([run_chunk(held(pol.actor_fn(), hold), env, pol.cfg.reward, n, s)
+    return EpisodeRecords.concat([run_chunk(held(act or pol.actor_fn(), hold), env, pol.cfg.reward, n, s)
                                   for n, s in chunk_plan(episodes, seed)])
 
 
@@ -79,11 +80,8 @@ def main() -> None:
     if a.study == "ensemble":
         seed, eps = a.seed or 2026, a.episodes or 300
         pols = [load_policy(run) for run in a.runs]
-        env = replace(pols[0].cfg.env, dt=0.1)
-        alone = [float(EpisodeRecords.concat([run_chunk(p.actor_fn(), env, pols[0].cfg.reward, n, s)
-                                               for n, s in chunk_plan(eps, seed)]).success.mean()) for p in pols]
-        together = EpisodeRecords.concat([run_chunk(combined(pols, a.combine), env, pols[0].cfg.reward, n, s)
-                                          for n, s in chunk_plan(eps, seed)])
+        alone = [float(records(pols[0], 0.1, seed, eps, act=p.actor_fn()).success.mean()) for p in pols]
+        together = records(pols[0], 0.1, seed, eps, act=combined(pols, a.combine))
         print(json.dumps({"runs": len(pols), "combine": a.combine, "episodes": eps, "msr_alone": alone,
                           "msr_alone_mean": round(float(np.mean(alone)), 4), "msr_ensemble": float(together.success.mean())}))
         return

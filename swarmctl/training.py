@@ -119,7 +119,6 @@ class Trainer:
         self.fragments = self.restarts = 0  # rows of /fragments and /restarts (Ray workers)
         self.chain_window = t.envs  # rows an n-step chain searches for the next step (sac.n_step)
         self.mirror = Mirror.for_env(cfg.env) if cfg.sac.mirror else None  # sac.mirror
-        self._lr_scale: float | None = None  # the learning-rate factor set last (sac.lr_final)
         self._fragment_rows: list[dict] = []  # /fragments rows not written yet (see log_fragment)
         self.credit, self.best = 0.0, -1.0
         self.recent = deque(maxlen=100)  # success of the last 100 episodes
@@ -273,12 +272,8 @@ class Trainer:
     def update_once(self) -> None:
         """One learner update on a replay sample; its statistics accumulate until the next record.
         With `sac.lr_final` < 1 the learning rates follow the recorded episodes first."""
-        final = self.cfg.sac.lr_final
-        if final < 1.0:
-            scale = lr_scale(self.episodes / self.cfg.train.episodes, final)
-            if scale != self._lr_scale:
-                self.learner.set_lr_scale(scale)
-                self._lr_scale = scale
+        if self.cfg.sac.lr_final < 1.0:  # three param-group writes, nothing to cache
+            self.learner.set_lr_scale(lr_scale(self.episodes / self.cfg.train.episodes, self.cfg.sac.lr_final))
         stats = self.learner.update(sample_batch(self.replay, self.cfg.sac, self.rng, window=self.chain_window, mirror=self.mirror))
         self.updates += 1
         for key, value in asdict(stats).items():
