@@ -83,6 +83,8 @@ for run in "$OUT"/*/; do
   run=${run%/}
   swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label table4 --json > /dev/null
   swarmctl eval --run "$run" --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust --json > /dev/null
+  # the same with the geofence shield (not in the paper, docs/model.md deviation 37), 1 and 3 wingmen (the paper's Figure 9)
+  swarmctl eval --run "$run" --wingmen 1,3 --obstacles 10 --perturb-goal --shield 2 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust-shield --json > /dev/null
   swarmctl eval --run "$run" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label sweep --json > /dev/null
   # the seed to ship is picked on these (session 15), so the reported rows above stay unbiased
   swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation --json > /dev/null

@@ -3,7 +3,8 @@
     python scripts/results.py runs/repro [--json]
 
 Reads every `<algo>-s<seed>/run.h5` under the folder (and `random/`), takes its
-evaluations `table4` (1..5 wingmen), `robust` (10 obstacles, perturbed goal) and `sweep`
+evaluations `table4` (1..5 wingmen), `robust` (10 obstacles, perturbed goal), `robust-shield` (the
+same with the geofence shield, 1 and 3 wingmen) and `sweep`
 (1..10 obstacles), and prints per algorithm the mean and standard deviation across seeds
 of MSR, FKR, J_T, J_S, J_C, J_CN and J_A, the wall time of each training, and the seed
 with the best mean MSR over the rows of its `validation` evaluation (1..5 wingmen on eval
@@ -94,6 +95,7 @@ def markdown(data: dict) -> str:
     for label, title, key_of, key_name in (
         ("table4", "Table 4 analogue (1 obstacle, dt 0.1 s, 100 episodes per row and seed)", lambda c: c["wingmen"], "wingmen"),
         ("robust", "Robustness: 10 obstacles, goal perturbed in frames 80-180", lambda c: c["wingmen"], "wingmen"),
+        ("robust-shield", "Robustness with the geofence shield (2 s, 100 m; not in the paper)", lambda c: c["wingmen"], "wingmen"),
         ("sweep", "Obstacle-density sweep (dt 1 s)", lambda c: c["obstacles"], "obstacles"),
     ):
         paper = label == "table4"

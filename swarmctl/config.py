@@ -105,6 +105,8 @@ class EnvConfig:
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)
     goal_perturb_sigma: float = 100.0  # m, std of the goal offset in perturbed frames
+    shield_horizon: float = 0.0  # s; > 0: the geofence shield looks this far ahead (env/shield.py; not in the paper)
+    shield_margin: float = 100.0  # m the shield keeps from every zone rim and plane edge
     leader: RoleLimits = field(
         default_factory=lambda: RoleLimits(speed_min=100.0, speed_max=200.0, accel_max=3.0, turn_rate_max=0.6)
     )
@@ -114,7 +116,7 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         _positive(self, "width", "height", "dt", "eval_dt", "obstacle_radius", "goal_radius")
-        _non_negative(self, "obstacle_speed", "goal_perturb_sigma")
+        _non_negative(self, "obstacle_speed", "goal_perturb_sigma", "shield_horizon", "shield_margin")
         _check(self.wingmen >= 1, "wingmen", f"must be >= 1, got {self.wingmen}")
         _check(self.obstacles >= 0, "obstacles", f"must be >= 0, got {self.obstacles}")
         _check(

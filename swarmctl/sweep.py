@@ -89,24 +89,27 @@ class CellResult:
         }
 
 
-def cell_env(policy, wingmen: int, obstacles: int, *, dt: float, scenario: str | None, perturb_goal: bool):
-    """The policy's EnvConfig for one cell."""
+def cell_env(policy, wingmen: int, obstacles: int, *, dt: float, scenario: str | None, perturb_goal: bool,
+             shield: float | None = None):
+    """The policy's EnvConfig for one cell; shield: the geofence shield's look-ahead in s
+    (`env.shield_horizon`, 0 off; None keeps the run's)."""
     env = policy.cfg.env
     return replace(env, wingmen=wingmen, obstacles=obstacles, obstacles_max=0, dt=dt, scenario=scenario or env.scenario,
-                   goal_perturb=perturb_goal or env.goal_perturb)
+                   goal_perturb=perturb_goal or env.goal_perturb,
+                   shield_horizon=env.shield_horizon if shield is None else shield)
 
 
 def evaluate_grid(policy, cells: list[tuple[int, int]], *, episodes: int, seed: int, dt: float,
-                  scenario: str | None = None, perturb_goal: bool = False, pool=None, keep: int = 3,
-                  on_cell: Callable[[CellResult], None] | None = None) -> list[CellResult]:
+                  scenario: str | None = None, perturb_goal: bool = False, shield: float | None = None, pool=None,
+                  keep: int = 3, on_cell: Callable[[CellResult], None] | None = None) -> list[CellResult]:
     """Evaluate `policy` (a `swarmctl.policy.LoadedPolicy`) on every cell, tracing the first
     `keep` episodes of each; `pool` (a WorkerPool) spreads each cell's episodes over Ray
-    workers with the same result."""
+    workers with the same result; shield as in `cell_env`."""
     if episodes < 1:
         raise SwarmctlError(f"--episodes must be >= 1, got {episodes}")
     out = []
     for k, m in cells:
-        env_cfg = cell_env(policy, k, m, dt=dt, scenario=scenario, perturb_goal=perturb_goal)
+        env_cfg = cell_env(policy, k, m, dt=dt, scenario=scenario, perturb_goal=perturb_goal, shield=shield)
         if pool is None:
             rec, trace = evaluate_traced(policy.actor_fn(), env_cfg, policy.cfg.reward, episodes=episodes, seed=seed, keep=keep)
         else:

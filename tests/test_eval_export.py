@@ -142,6 +142,7 @@ BAD_EVAL = [
     (("--scenario", "moon"), "--scenario"),
     (("--checkpoint", "oldest"), "--checkpoint"),
     (("--checkpoint", "ep3"), "no snapshot ep3 (it has 2, ep2..ep4)"),
+    (("--shield", "-1"), "--shield"),
 ]
 
 
@@ -152,6 +153,15 @@ def test_eval_bad_input_is_one_line_and_changes_nothing(run_dir, args, needle):
     assert result.exit_code == 2 and needle in result.output, result.output
     assert len([line for line in result.output.splitlines() if line.startswith("error:")]) == 1
     assert tree_digest(run_dir) == before
+
+
+def test_eval_with_the_shield_is_labelled_and_stored_with_its_settings(run_dir):
+    args = ("--run", str(run_dir), "--episodes", "10", "--obstacles", "6", "--dt", "0.5")
+    plain, shielded = eval_json(*args, "--shield", "0"), eval_json(*args, "--shield", "3")
+    assert shielded[0]["collisions"] <= plain[0]["collisions"]
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        assert f["eval/dt0.5-paper-seed12345-shield3-latest"].attrs["shield_horizon"] == 3.0
+        assert f["eval/dt0.5-paper-seed12345-latest"].attrs["shield_horizon"] == 0.0
 
 
 def test_eval_and_export_refuse_missing_runs(tmp_path):

@@ -22,8 +22,9 @@ def test_parallel_api_test_passes_without_warnings(wingmen):
         parallel_api_test(parallel_env(wingmen=wingmen), num_cycles=500)
 
 
-def test_parallel_api_test_random_scenario_many_obstacles():
-    parallel_api_test(parallel_env(wingmen=2, scenario="random", obstacles=10, dt=0.1), num_cycles=300)
+@pytest.mark.parametrize("shield", [0.0, 2.0])
+def test_parallel_api_test_random_scenario_many_obstacles(shield):
+    parallel_api_test(parallel_env(wingmen=2, scenario="random", obstacles=10, dt=0.1, shield_horizon=shield), num_cycles=300)
 
 
 def test_agents_and_spaces():

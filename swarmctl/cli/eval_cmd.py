@@ -27,6 +27,7 @@ def eval_(
     seed: int = typer.Option(12345, "--seed", help="Seed of the evaluation episodes."),
     scenario: Optional[str] = typer.Option(None, "--scenario", help="paper or random (default: the run's)."),
     perturb_goal: bool = typer.Option(False, "--perturb-goal", help="Perturb the goal in frames 80-180 (robustness test)."),
+    shield: Optional[float] = typer.Option(None, "--shield", help="Geofence shield look-ahead in s (0: off; default: the run's; not in the paper)."),
     checkpoint: str = typer.Option("latest", "--checkpoint", help="latest, best, or a snapshot ep<N> (train.snapshot_every)."),
     workers: int = typer.Option(0, "--workers", help="Ray workers to spread the episodes over (0: this process)."),
     label: Optional[str] = typer.Option(None, "--label", help="Name under /eval in run.h5 (default from the options)."),
@@ -49,6 +50,8 @@ def eval_(
         fail(f"--scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
     if workers < 0:
         fail(f"--workers must be >= 0, got {workers}")
+    if shield is not None and not 0 <= shield <= 60:
+        fail(f"--shield must be in [0, 60] s, got {shield:g}")
     with user_errors():
         pol = load_policy(run, checkpoint) if run is not None else random_policy()
         ks = parse_counts(wingmen, "--wingmen", minimum=1) if wingmen else [pol.cfg.env.wingmen]
@@ -72,21 +75,26 @@ def eval_(
                     status.update(f"evaluating: {len(done)}/{len(cells)} cells done")
 
                 results = evaluate_grid(pol, cells, episodes=episodes, seed=seed, dt=dt, scenario=scenario,
-                                        perturb_goal=perturb_goal, pool=pool, on_cell=on_cell)
+                                        perturb_goal=perturb_goal, shield=shield, pool=pool, on_cell=on_cell)
         finally:
             if pool is not None:
                 pool.shutdown(ray_too=True)
         if run is not None and save:
             from swarmctl.store.evalstore import eval_attrs, save_eval
 
-            name = label or f"dt{dt:g}-{scenario or pol.cfg.env.scenario}-seed{seed}{'-perturb' if perturb_goal else ''}-{checkpoint}"
-            attrs = eval_attrs(pol, checkpoint=checkpoint, dt=dt, seed=seed, episodes=episodes, scenario=scenario, perturb_goal=perturb_goal)
+            on = pol.cfg.env.shield_horizon if shield is None else shield
+            name = label or (f"dt{dt:g}-{scenario or pol.cfg.env.scenario}-seed{seed}{'-perturb' if perturb_goal else ''}"
+                             f"{f'-shield{on:g}' if on > 0 else ''}-{checkpoint}")
+            attrs = eval_attrs(pol, checkpoint=checkpoint, dt=dt, seed=seed, episodes=episodes, scenario=scenario,
+                               perturb_goal=perturb_goal, shield=shield)
             save_eval(run / "run.h5", name, results, attrs)
     summaries = [r.summary() for r in results]
     if as_json:
         typer.echo(json.dumps(summaries))
         return
-    out_console().print(table_of(summaries, title=f"{pol.algo} ({pol.source}), dt {dt:g} s, seed {seed}"))
+    on = pol.cfg.env.shield_horizon if shield is None else shield
+    out_console().print(table_of(summaries, title=f"{pol.algo} ({pol.source}), dt {dt:g} s, seed {seed}"
+                                 + (f", shield {on:g} s" if on > 0 else "")))
 
 
 def table_of(summaries: list[dict], title: str) -> Table:

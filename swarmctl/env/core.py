@@ -19,6 +19,7 @@ from swarmctl.env.geometry import norm2, segment_distance, time_to_go, wrap_angl
 from swarmctl.env.observations import nearest_obstacle, obs_dim, observe
 from swarmctl.env.rewards import REWARD_FUNCTIONS, StepContext
 from swarmctl.env.scenarios import Layout, generate, layout_from_placement
+from swarmctl.env.shield import shield_actions
 from swarmctl.errors import ActionError
 
 
@@ -85,6 +86,7 @@ class SwarmEnv:
         self.window_steps = env.arrival_window / env.dt - 1e-9
         self._placement: Layout | None = None
         self.obs: np.ndarray | None = None
+        self.shield_overrides = 0  # UAV-steps whose action the shield replaced (env.shield_horizon > 0)
 
     # ------------------------------------------------------------------ reset
 
@@ -181,6 +183,8 @@ class SwarmEnv:
             raise RuntimeError("call reset() before step()")
         a = self._check_actions(actions)
         cfg, rc, dt = self.cfg, self.reward_cfg, self.cfg.dt
+        if cfg.shield_horizon > 0:
+            a = shield_actions(self, a)  # the autopilot's geofence (not in the paper)
         valid = self.alive & ~self.done[:, None]
         active = valid & ~self.arrived
 

@@ -1,0 +1,88 @@
+"""The geofence shield (`env.shield_horizon`, env/shield.py): its look-ahead geometry, that it
+keeps UAVs out of zones they would fly into, and that it leaves safe commands bit-for-bit alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmctl.config import load_config
+from swarmctl.env import metrics as M
+from swarmctl.env.shield import TURNS, clearance, primitives
+from swarmctl.errors import ConfigError
+from tests.helpers import make_env, scenario
+
+LEADER_LIMITS = np.array([[100.0, 200.0, 3.0, 0.6]])  # speed_min, speed_max, accel_max, turn_rate_max
+
+
+def straight(zone_vel=(0.0, 0.0), horizon=2.0):
+    """Clearance of one UAV at (5000, 4000) m flying +x at 100 m/s with action (0, 0), zone at (6000, 4000)."""
+    return clearance(np.zeros((1, 1, 2)), np.array([[5000.0, 4000.0]]), np.zeros(1), np.array([100.0]), LEADER_LIMITS,
+                     np.array([[[6000.0, 4000.0]]]), np.array([[zone_vel]]), np.array([[200.0]]),
+                     plane=(10_000.0, 8_000.0), dt=0.1, horizon=horizon)[0, 0]
+
+
+def test_clearance_of_a_straight_flight_is_the_rim_gap_at_the_end_of_the_look_ahead():
+    assert straight() == pytest.approx(1000.0 - 200.0 - 200.0)  # flies 200 m in 2 s
+    assert straight(horizon=4.0) == pytest.approx(1000.0 - 400.0 - 200.0)
+    assert straight(zone_vel=(-100.0, 0.0)) == pytest.approx(1000.0 - 400.0 - 200.0)  # a zone coming closer
+    assert straight(zone_vel=(0.0, 1000.0)) > 600.0  # one moving away
+
+
+def test_clearance_counts_the_plane_edge_and_a_turn_that_curves_into_a_zone():
+    edge = clearance(np.zeros((1, 1, 2)), np.array([[9500.0, 4000.0]]), np.zeros(1), np.array([100.0]), LEADER_LIMITS,
+                     np.zeros((1, 0, 2)), np.zeros((1, 0, 2)), np.zeros((1, 0)), plane=(10_000.0, 8_000.0), dt=0.1, horizon=2.0)
+    assert edge[0, 0] == pytest.approx(300.0)  # 500 m from the edge, 200 m flown
+    # a zone to the left of the path: turning left (+1) closes on it, turning right (-1) opens.
+    turns = np.array([[[0.0, 1.0], [0.0, 0.0], [0.0, -1.0]]])
+    gaps = clearance(turns, np.array([[5000.0, 4000.0]]), np.zeros(1), np.array([200.0]), LEADER_LIMITS,
+                     np.array([[[5600.0, 4500.0]]]), np.zeros((1, 1, 2)), np.array([[200.0]]),
+                     plane=(10_000.0, 8_000.0), dt=0.1, horizon=4.0)[0]
+    assert gaps[0] < gaps[1] < gaps[2]
+
+
+def test_primitives_start_with_the_command_then_every_turn_with_its_acceleration_and_braking():
+    a = np.array([[0.3, -0.2], [-0.5, 0.9]])
+    cand = primitives(a)
+    assert cand.shape == (2, 1 + 2 * TURNS.size, 2)
+    np.testing.assert_array_equal(cand[:, 0], a)
+    np.testing.assert_array_equal(cand[0, 1:1 + TURNS.size, 0], 0.3)
+    np.testing.assert_array_equal(cand[1, 1 + TURNS.size:, 0], -1.0)
+    np.testing.assert_array_equal(cand[1, 1 + TURNS.size:, 1], TURNS)
+
+
+def fly_straight(horizon: float):
+    """The issue's line placement (leader and wingman heading straight at a zone), flown with
+    zero actions at dt 0.1 to the episode's end; returns its record and the env."""
+    env = make_env(auto_reset=False, dt=0.1, shield_horizon=horizon)
+    env.reset(scenario=scenario())
+    while not env.done.all():
+        res = env.step(np.zeros((1, 2, 2)))
+    return res.episodes, env
+
+
+def test_the_shield_turns_uavs_away_from_a_zone_they_would_fly_into():
+    rec, env = fly_straight(0.0)
+    assert rec.outcome[0] == M.LEADER_COLLISION and env.shield_overrides == 0
+    rec, env = fly_straight(2.0)
+    assert rec.outcome[0] != M.LEADER_COLLISION and rec.wingmen_lost[0] == 0 and rec.collisions[0] == 0
+    assert env.shield_overrides > 0
+
+
+def test_the_shield_leaves_safe_commands_bit_for_bit_alone():
+    far = scenario(obstacles=[{"x": 1000.0, "y": 7000.0, "radius": 200.0}])
+    plain, shielded = make_env(auto_reset=False, dt=0.1), make_env(auto_reset=False, dt=0.1, shield_horizon=3.0)
+    plain.reset(scenario=far), shielded.reset(scenario=far)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        a = rng.uniform(-1, 1, (1, 2, 2))
+        r1, r2 = plain.step(a), shielded.step(a)
+        np.testing.assert_array_equal(r1.next_obs, r2.next_obs)
+        np.testing.assert_array_equal(r1.reward, r2.reward)
+    assert shielded.shield_overrides == 0
+
+
+@pytest.mark.parametrize("override", ["env.shield_horizon=-1", "env.shield_margin=-5"])
+def test_bad_shield_settings_name_the_key(override):
+    with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):
+        load_config(None, [override])
