@@ -162,6 +162,8 @@ def test_eval_with_the_shield_is_labelled_and_stored_with_its_settings(run_dir):
     with h5py.File(run_dir / "run.h5", "r") as f:
         assert f["eval/dt0.5-paper-seed12345-shield3-latest"].attrs["shield_horizon"] == 3.0
         assert f["eval/dt0.5-paper-seed12345-latest"].attrs["shield_horizon"] == 0.0
+    shown = " ".join(cli("inspect", str(run_dir)).output.split())  # rich may wrap the titles
+    assert "seed 12345, shield 3 s" in shown and "seed 12345, shield 0" not in shown
 
 
 def test_eval_and_export_refuse_missing_runs(tmp_path):

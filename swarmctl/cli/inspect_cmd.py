@@ -85,4 +85,7 @@ def render(info: dict, console: Console) -> None:
         from swarmctl.cli.eval_cmd import table_of
 
         a = ev["attrs"]
-        console.print(table_of(ev["cells"], title=f"eval {label}: {a.get('checkpoint')}, dt {a.get('dt')}, seed {a.get('seed')}"))
+        shield = float(a.get("shield_horizon", 0.0))  # evaluations stored before the shield had none
+        console.print(table_of(ev["cells"], title=f"eval {label}: {a.get('checkpoint')}, dt {a.get('dt')}, seed {a.get('seed')}"
+                               + (f", shield {shield:g} s" if shield > 0 else "")
+                               + (", goal perturbed" if a.get("perturb_goal") else "")))
