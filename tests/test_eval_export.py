@@ -107,6 +107,8 @@ def test_eval_is_deterministic_and_the_same_on_ray_workers(run_dir):
     here = eval_json(*args)
     assert eval_json(*args) == here
     assert eval_json(*args, "--workers", "2") == here
+    shielded = ("--run", str(run_dir), "--episodes", "60", "--obstacles", "8", "--dt", "0.5", "--shield", "2", "--label", "ws")
+    assert eval_json(*shielded, "--workers", "2") == eval_json(*shielded)  # the workers fly the shield too
 
 
 def test_eval_no_save_leaves_the_run_untouched_and_gives_the_same_numbers(run_dir, tmp_path):
