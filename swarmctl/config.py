@@ -107,6 +107,7 @@ class EnvConfig:
     goal_perturb_sigma: float = 100.0  # m, std of the goal offset in perturbed frames
     shield_horizon: float = 0.0  # s; > 0: the geofence shield looks this far ahead (env/shield.py; not in the paper)
     shield_margin: float = 100.0  # m the shield keeps from every zone rim and plane edge
+    shield_fraction: float = 1.0  # share of training episodes flown with the shield (drawn per episode)
     leader: RoleLimits = field(
         default_factory=lambda: RoleLimits(speed_min=100.0, speed_max=200.0, accel_max=3.0, turn_rate_max=0.6)
     )
@@ -126,6 +127,7 @@ class EnvConfig:
         )
         _check(self.obstacles_max == 0 or self.obstacles >= 1, "obstacles", "must be >= 1 when obstacles_max > 0")
         _check(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
+        _check(0.0 <= self.shield_fraction <= 1.0, "shield_fraction", f"must be in [0, 1], got {self.shield_fraction}")
         _check(self.arrival_window > 0, "arrival_window", f"must be > 0, got {self.arrival_window}")
         _check(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}, got {self.scenario!r}")
         _check(self.reward in REWARDS, "reward", f"must be one of {REWARDS}, got {self.reward!r}")

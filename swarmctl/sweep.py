@@ -92,11 +92,11 @@ class CellResult:
 def cell_env(policy, wingmen: int, obstacles: int, *, dt: float, scenario: str | None, perturb_goal: bool,
              shield: float | None = None):
     """The policy's EnvConfig for one cell; shield: the geofence shield's look-ahead in s
-    (`env.shield_horizon`, 0 off; None keeps the run's)."""
+    (`env.shield_horizon`, 0 off; None keeps the run's), flown in every episode or in none."""
     env = policy.cfg.env
     return replace(env, wingmen=wingmen, obstacles=obstacles, obstacles_max=0, dt=dt, scenario=scenario or env.scenario,
                    goal_perturb=perturb_goal or env.goal_perturb,
-                   shield_horizon=env.shield_horizon if shield is None else shield)
+                   shield_horizon=env.shield_horizon if shield is None else shield, shield_fraction=1.0)
 
 
 def evaluate_grid(policy, cells: list[tuple[int, int]], *, episodes: int, seed: int, dt: float,

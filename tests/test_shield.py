@@ -69,6 +69,21 @@ def test_the_shield_turns_uavs_away_from_a_zone_they_would_fly_into():
     assert env.shield_overrides > 0
 
 
+def test_a_shield_fraction_shields_that_share_of_the_episodes_and_only_those():
+    env = make_env(n_envs=64, auto_reset=False, dt=0.1, shield_horizon=2.0, shield_fraction=0.5)
+    env.reset(scenario=scenario())  # every episode flies straight at the zone
+    shielded = env.shielded.copy()
+    assert 16 < shielded.sum() < 48
+    parts = []
+    while not env.done.all():
+        res = env.step(np.zeros((64, 2, 2)))
+        parts.append(res.episodes) if res.episodes is not None else None
+    rec = M.EpisodeRecords.concat(parts)
+    hit = np.zeros(64, bool)
+    hit[rec.env] = rec.outcome == M.LEADER_COLLISION
+    np.testing.assert_array_equal(hit, ~shielded)
+
+
 def test_the_shield_leaves_safe_commands_bit_for_bit_alone():
     far = scenario(obstacles=[{"x": 1000.0, "y": 7000.0, "radius": 200.0}])
     plain, shielded = make_env(auto_reset=False, dt=0.1), make_env(auto_reset=False, dt=0.1, shield_horizon=3.0)
@@ -82,7 +97,7 @@ def test_the_shield_leaves_safe_commands_bit_for_bit_alone():
     assert shielded.shield_overrides == 0
 
 
-@pytest.mark.parametrize("override", ["env.shield_horizon=-1", "env.shield_margin=-5"])
+@pytest.mark.parametrize("override", ["env.shield_horizon=-1", "env.shield_margin=-5", "env.shield_fraction=1.5"])
 def test_bad_shield_settings_name_the_key(override):
     with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):
         load_config(None, [override])

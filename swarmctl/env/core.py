@@ -110,6 +110,7 @@ class SwarmEnv:
         self.stagnation = np.zeros((n, N))
         self.t = np.zeros(n, dtype=np.int64)
         self.done = np.zeros(n, dtype=bool)
+        self.shielded = np.ones(n, dtype=bool)  # episodes the shield flies (env.shield_fraction)
         self.goal = np.zeros((n, 2))
         self.goal_base = np.zeros((n, 2))
         m = self._placement.obst_pos.shape[1] if self._placement is not None else self.cfg.zone_slots
@@ -150,6 +151,10 @@ class SwarmEnv:
         self.t[idx] = 0
         self.done[idx] = False
         self.stats.clear(idx)
+        if 0.0 < self.cfg.shield_fraction < 1.0 and self.cfg.shield_horizon > 0:  # else no draw: runs stay as they were
+            self.shielded[idx] = self.rng.random(k) < self.cfg.shield_fraction
+        elif self.cfg.shield_fraction == 0.0:
+            self.shielded[idx] = False
 
     # ------------------------------------------------------------------ observation
 

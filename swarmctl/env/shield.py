@@ -74,10 +74,11 @@ def clearance(cand: np.ndarray, pos: np.ndarray, heading: np.ndarray, speed: np.
 
 def shield_actions(env, a: np.ndarray) -> np.ndarray:
     """The actions (n, N, 2) in [-1, 1] the shield lets `env` (a SwarmEnv, before its step) fly for
-    commands `a` (n, N, 2) in [-1, 1]; adds the number of overridden UAV-steps to
-    `env.shield_overrides`."""
+    commands `a` (n, N, 2) in [-1, 1], in the episodes it shields (`env.shielded`, (n,) bool:
+    all, or a share `env.shield_fraction` drawn per episode); adds the number of overridden
+    UAV-steps to `env.shield_overrides`."""
     cfg = env.cfg
-    flying = env.alive & ~env.arrived & ~env.done[:, None]
+    flying = env.alive & ~env.arrived & ~(env.done | ~env.shielded)[:, None]
     e, u = np.nonzero(flying)
     if e.size == 0:
         return a
