@@ -69,7 +69,8 @@ for seed in $SEEDS; do
          "masac-ca-compiled masac-ca $seed --set sac.backward=compiled $F1"
          "masac masac $seed $BASELINE_SET $AG $F1" "masac-defaults-floor1 masac $seed $AG $F1" "maddpg maddpg $seed $BASELINE_SET $F1"
          "maddpg-defaults-floor1 maddpg $seed $F1"
-         "masac-ca+-floor1 masac-ca+ $seed --wingmen 2 $AG $F1" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG $F1")
+         "masac-ca+-floor1 masac-ca+ $seed --wingmen 2 $AG $F1" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG $F1"
+         "masac-ca-shield masac-ca $seed --config configs/shield.toml")  # the geofence shield (not in the paper), session 25
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"
@@ -104,6 +105,8 @@ swarmctl plot "$OUT/masac-ca-s$best" --kind trajectory --label table4 --cell w4-
 swarmctl plot "$OUT/masac-ca-s$best" --kind coordination --label table4 --cell w4-o1 --out docs/figures/coordination-masac-ca.png
 plus=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca+"]["best_seed"])')
 swarmctl plot "$OUT/masac-ca+-s$plus" --kind trajectory --label table4 --cell w4-o1 --out docs/figures/trajectory-masac-ca+.png
+shield=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca-shield"]["best_seed"])')
+swarmctl plot "$OUT/masac-ca-shield-s$shield" --kind trajectory --label robust-shield --cell w3-o10 --out docs/figures/trajectory-masac-ca-shield.png
 python scripts/ship_reference.py "$OUT"
 
 # 4. How much formation keeping a wingman can reach behind the shipped leader (docs/results.md,
