@@ -56,6 +56,7 @@ def eval_(
         pol = load_policy(run, checkpoint) if run is not None else random_policy()
         ks = parse_counts(wingmen, "--wingmen", minimum=1) if wingmen else [pol.cfg.env.wingmen]
         ms = parse_counts(obstacles, "--obstacles", minimum=0)
+        shield_on = pol.cfg.env.shield_horizon if shield is None else shield  # s; 0: off
         cells = grid(ks, ms)
         if run is not None and save:
             from swarmctl.store.evalstore import check_writable
@@ -82,9 +83,8 @@ def eval_(
         if run is not None and save:
             from swarmctl.store.evalstore import eval_attrs, save_eval
 
-            on = pol.cfg.env.shield_horizon if shield is None else shield
             name = label or (f"dt{dt:g}-{scenario or pol.cfg.env.scenario}-seed{seed}{'-perturb' if perturb_goal else ''}"
-                             f"{f'-shield{on:g}' if on > 0 else ''}-{checkpoint}")
+                             f"{f'-shield{shield_on:g}' if shield_on > 0 else ''}-{checkpoint}")
             attrs = eval_attrs(pol, checkpoint=checkpoint, dt=dt, seed=seed, episodes=episodes, scenario=scenario,
                                perturb_goal=perturb_goal, shield=shield)
             save_eval(run / "run.h5", name, results, attrs)
@@ -92,9 +92,8 @@ def eval_(
     if as_json:
         typer.echo(json.dumps(summaries))
         return
-    on = pol.cfg.env.shield_horizon if shield is None else shield
     out_console().print(table_of(summaries, title=f"{pol.algo} ({pol.source}), dt {dt:g} s, seed {seed}"
-                                 + (f", shield {on:g} s" if on > 0 else "")))
+                                 + (f", shield {shield_on:g} s" if shield_on > 0 else "")))
 
 
 def table_of(summaries: list[dict], title: str) -> Table:

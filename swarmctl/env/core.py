@@ -151,10 +151,11 @@ class SwarmEnv:
         self.t[idx] = 0
         self.done[idx] = False
         self.stats.clear(idx)
-        if 0.0 < self.cfg.shield_fraction < 1.0 and self.cfg.shield_horizon > 0:  # else no draw: runs stay as they were
-            self.shielded[idx] = self.rng.random(k) < self.cfg.shield_fraction
-        elif self.cfg.shield_fraction == 0.0:
-            self.shielded[idx] = False
+        share = self.cfg.shield_fraction
+        if 0.0 < share < 1.0 and self.cfg.shield_horizon > 0:  # only then a draw: other runs stay as they were
+            self.shielded[idx] = self.rng.random(k) < share
+        else:
+            self.shielded[idx] = share > 0.0
 
     # ------------------------------------------------------------------ observation
 
