@@ -84,6 +84,20 @@ def test_a_shield_fraction_shields_that_share_of_the_episodes_and_only_those():
     np.testing.assert_array_equal(hit, ~shielded)
 
 
+def test_a_shield_cost_takes_its_price_from_each_overridden_uav_and_changes_nothing_else():
+    plain = make_env(auto_reset=False, dt=0.1, shield_horizon=2.0)
+    costly = make_env(auto_reset=False, dt=0.1, shield_horizon=2.0, overrides=["reward.shield_cost=7"])
+    plain.reset(scenario=scenario()), costly.reset(scenario=scenario())
+    charged = 0
+    while not plain.done.all():
+        r1, r2 = plain.step(np.zeros((1, 2, 2))), costly.step(np.zeros((1, 2, 2)))
+        np.testing.assert_array_equal(r1.next_obs, r2.next_obs)
+        gap = r2.reward - r1.reward
+        assert np.isin(np.round(gap, 9), (0.0, -7.0)).all()
+        charged += int((np.round(gap, 9) == -7.0).sum())
+    assert charged == plain.shield_overrides > 0
+
+
 def test_the_shield_leaves_safe_commands_bit_for_bit_alone():
     far = scenario(obstacles=[{"x": 1000.0, "y": 7000.0, "radius": 200.0}])
     plain, shielded = make_env(auto_reset=False, dt=0.1), make_env(auto_reset=False, dt=0.1, shield_horizon=3.0)

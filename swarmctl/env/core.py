@@ -189,8 +189,10 @@ class SwarmEnv:
             raise RuntimeError("call reset() before step()")
         a = self._check_actions(actions)
         cfg, rc, dt = self.cfg, self.reward_cfg, self.cfg.dt
+        overridden = None
         if cfg.shield_horizon > 0:
-            a = shield_actions(self, a)  # the autopilot's geofence (not in the paper)
+            flown = shield_actions(self, a)  # the autopilot's geofence (not in the paper)
+            overridden, a = (flown != a).any(axis=-1), flown  # (n, N)
         valid = self.alive & ~self.done[:, None]
         active = valid & ~self.arrived
 
@@ -278,6 +280,8 @@ class SwarmEnv:
         )
         terms = self._reward_fn(ctx, rc)
         reward = np.einsum("nut,ut->nu", terms, self.weights)
+        if overridden is not None and rc.shield_cost > 0:
+            reward = reward - rc.shield_cost * overridden  # the price of leaning on the autopilot
 
         in_formation = live & (alive[:, 1:] & (slot_dist <= rc.formation_sigma)).all(axis=1)
         near_leader = live & (alive[:, 1:] & (leader_dist <= rc.coordination_distance)).all(axis=1)

@@ -98,5 +98,5 @@ def shield_actions(env, a: np.ndarray) -> np.ndarray:
     pick = cand[np.arange(rows.size), score.argmin(axis=1)]
     out = a.copy()
     out[e[rows], u[rows]] = pick
-    env.shield_overrides += rows.size
+    env.shield_overrides += int((pick != own[rows]).any(axis=-1).sum())  # the command itself may be the clearest
     return out
