@@ -30,7 +30,8 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest") -> None:
     if out.exists():
         shutil.rmtree(out)
     (out / "checkpoints").mkdir(parents=True)
-    with h5py.File(run_dir / "run.h5", "r") as src, h5py.File(out / "run.h5", "w") as dst:
+    # libver "latest": compact object headers, half the file of the default format (HDF5 >= 1.10 reads it)
+    with h5py.File(run_dir / "run.h5", "r") as src, h5py.File(out / "run.h5", "w", libver="latest") as dst:
         for key, value in src.attrs.items():
             dst.attrs[key] = value
         for name in src:
