@@ -192,7 +192,8 @@ class SwarmEnv:
         overridden = None
         if cfg.shield_horizon > 0:
             flown = shield_actions(self, a)  # the autopilot's geofence (not in the paper)
-            overridden, a = (flown != a).any(axis=-1), flown  # (n, N)
+            overridden, a = (flown != a).any(axis=-1), flown  # (n, N); the command itself may be the clearest
+            self.shield_overrides += int(overridden.sum())
         valid = self.alive & ~self.done[:, None]
         active = valid & ~self.arrived
 

@@ -11,7 +11,7 @@ closest to the command (|turn change| + |acceleration change| / 2); if none is s
 that stays clearest. Each UAV uses only its own state and the zone map, so execution stays
 decentralised; there is no loop over environments or UAVs (only over the look-ahead steps).
 
-    a = shield_actions(env, a)   # a (n, N, 2) in [-1, 1] -> (n, N, 2), and env.shield_overrides counts
+    a = shield_actions(env, a)   # a (n, N, 2) in [-1, 1] -> (n, N, 2)
 """
 
 from __future__ import annotations
@@ -75,10 +75,9 @@ def clearance(cand: np.ndarray, pos: np.ndarray, heading: np.ndarray, speed: np.
 def shield_actions(env, a: np.ndarray) -> np.ndarray:
     """The actions (n, N, 2) in [-1, 1] the shield lets `env` (a SwarmEnv, before its step) fly for
     commands `a` (n, N, 2) in [-1, 1], in the episodes it shields (`env.shielded`, (n,) bool:
-    all, or a share `env.shield_fraction` drawn per episode); adds the number of overridden
-    UAV-steps to `env.shield_overrides`."""
+    all, or a share `env.shield_fraction` drawn per episode); `a` itself when it changes nothing."""
     cfg = env.cfg
-    flying = env.alive & ~env.arrived & ~(env.done | ~env.shielded)[:, None]
+    flying = env.alive & ~env.arrived & (env.shielded & ~env.done)[:, None]
     e, u = np.nonzero(flying)
     if e.size == 0:
         return a
@@ -98,5 +97,4 @@ def shield_actions(env, a: np.ndarray) -> np.ndarray:
     pick = cand[np.arange(rows.size), score.argmin(axis=1)]
     out = a.copy()
     out[e[rows], u[rows]] = pick
-    env.shield_overrides += int((pick != own[rows]).any(axis=-1).sum())  # the command itself may be the clearest
     return out
