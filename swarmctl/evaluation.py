@@ -34,7 +34,7 @@ Act = Callable[[np.ndarray], np.ndarray]
 def run_chunk(act: Act | None, env_cfg: EnvConfig, reward_cfg: RewardConfig, n: int, seed: int) -> EpisodeRecords:
     """`n` episodes from fresh starts drawn with `seed`, stepped together until all ended.
 
-    act: obs (n, N, 10) float32 -> actions (n, N, 2) in [-1, 1]; None for the random policy
+    act: obs (n, N, D) float32 (D = env.obs_dim) -> actions (n, N, 2) in [-1, 1]; None for the random policy
     (uniform actions seeded by `seed`). Records come in env order.
     """
     return _roll(act, env_cfg, reward_cfg, n, seed, 0)[0]

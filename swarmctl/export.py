@@ -2,11 +2,15 @@
 
     files = export_policy(load_policy(Path("runs/masac-ca-1")), "onnx", Path("out/"))
 
-Each role (leader, wingman) becomes one model: input `obs` [batch, 10] float32 (the env's
-observation vector as that UAV receives it, normalised as `policy.json` describes), output
+Each role (leader, wingman) becomes one model: input `obs` [batch, D] float32 (the env's
+observation vector as that UAV receives it, D = 12 with the default layout, normalised as
+`policy.json` describes), output
 `action` [batch, 2] float32 in [-1, 1] (tanh of the actor's mean: the deterministic
 policy). Export verifies itself: the exported model, loaded by its own runtime, must match
-the PyTorch actor within `TOLERANCE` on random observations.
+the PyTorch actor within `TOLERANCE` on random observations. A policy trained behind the
+geofence shield (`env.shield_horizon` > 0) still exports as the bare actors: the shield needs
+the whole zone map, which no observation holds, so `policy.json` says (under "shield") that
+these actors must fly behind it (`swarmctl.env.shield`).
 """
 
 from __future__ import annotations
@@ -32,7 +36,8 @@ TOLERANCE = 1e-5
 
 
 class RoleActor(nn.Module):
-    """One role's deterministic actor: obs (B, D) -> tanh(mean) (B, 2), D = 10 (16 for masac-ca+)."""
+    """One role's deterministic actor: obs (B, D) -> tanh(mean) (B, 2); D the observation's width
+    (12 by default, 16 for masac-ca+)."""
 
     def __init__(self, weights: list[torch.Tensor], biases: list[torch.Tensor], act_dim: int = 2):
         super().__init__()
@@ -110,7 +115,8 @@ def run_exported(fmt: str, path: Path, obs: np.ndarray) -> np.ndarray:
 
 
 def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
-    """What `policy.json` holds: roles, observation layout and normalisation, action scaling."""
+    """What `policy.json` holds: roles, observation layout and normalisation, action scaling, and
+    whether the actors were trained behind the geofence shield (look-ahead s, margin m)."""
     cfg = policy.cfg
     env = cfg.env
     text = to_toml(cfg)
@@ -130,6 +136,12 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
 
     def speed(limits) -> dict:
         return {"v_min_m_s": limits.speed_min, "v_max_m_s": limits.speed_max}
+
+    shielded = env.shield_horizon > 0
+    shield = {"trained_with_shield": shielded, "horizon_s": env.shield_horizon, "margin_m": env.shield_margin,
+              "note": ("trained behind the geofence shield (swarmctl.env.shield, docs/model.md deviation 37): fly these "
+                       "actors behind it; on their own they fly into zones") if shielded else
+                      "trained without the geofence shield; it can be added in flight (swarmctl eval --shield 2)"}
 
     return {
         "format": "swarmctl-policy-1", "swarmctl_version": __version__, "algo": policy.algo,
@@ -163,6 +175,7 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
             "physical": "u = action[0] * acceleration_m_s2, omega = action[1] * turn_rate_rad_s",
         },
         "dt_s": {"train": env.dt, "paper_test": env.eval_dt},
+        "shield": shield,
     }
 
 

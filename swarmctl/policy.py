@@ -1,7 +1,7 @@
 """A trained policy loaded from a run directory, for evaluation and export.
 
     policy = load_policy(Path("runs/masac-ca-1"), which="latest")
-    actions = policy.act(obs)          # obs (n, N, 10) float32 -> (n, N, 2) in [-1, 1], deterministic
+    actions = policy.act(obs)          # obs (n, N, D) float32 -> (n, N, 2) in [-1, 1], deterministic
 
 Any number of wingmen works: column 0 of the UAV axis is the leader, the rest share the
 wingman actor.
@@ -37,7 +37,7 @@ class LoadedPolicy:
         return self.cfg.train.algo
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Deterministic actions (n, N, 2) in [-1, 1] for obs (n, N, 10)."""
+        """Deterministic actions (n, N, 2) in [-1, 1] for obs (n, N, D), D = the run's obs_dim."""
         return self.learner.act(obs, deterministic=True)
 
     def actor_fn(self):

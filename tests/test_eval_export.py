@@ -22,6 +22,7 @@ KEYS = {"wingmen", "obstacles", "episodes", "msr", "fkr", "fkr_leader_distance",
         "energy", "collisions", "abruptness", "fail_leader_collision", "fail_leader_out", "fail_timeout", "fail_wingmen",
         "wingmen_lost"}
 runner = CliRunner()
+REFERENCE = Path(__file__).resolve().parents[1] / "runs" / "reference"
 
 
 def cli(*args):
@@ -222,6 +223,20 @@ def test_export_onnx_runs_in_onnxruntime(run_dir, tmp_path):
     assert manifest["output"]["actor"] == "Polyak average, tau 0.001"
     assert manifest["action"]["scaling"]["wingman"]["acceleration_m_s2"] == 8.0
     assert len(manifest["config_sha256"]) == 64
+    assert manifest["shield"]["trained_with_shield"] is False and manifest["shield"]["horizon_s"] == 0.0
+    assert "shield" not in result.output  # no note for actors that fly on their own
+
+
+def test_export_of_a_shielded_policy_says_it_needs_the_shield(tmp_path):
+    """The shipped masac-ca-shield flies into zones without the autopilot: policy.json and the CLI say so."""
+    run = tmp_path / "masac-ca-shield"
+    shutil.copytree(REFERENCE / "masac-ca-shield", run)
+    result = cli("export", "--run", str(run), "--format", "safetensors", "--out", str(tmp_path / "st"))
+    assert result.exit_code == 0, result.output
+    assert "trained behind the geofence shield (2 s, 100 m)" in " ".join(result.output.split())
+    shield = json.loads((tmp_path / "st" / "policy.json").read_text())["shield"]
+    assert shield == {"trained_with_shield": True, "horizon_s": 2.0, "margin_m": 100.0, "note": shield["note"]}
+    assert "swarmctl.env.shield" in shield["note"]
 
 
 def test_export_torchscript_and_safetensors_load_in_their_runtimes(run_dir, tmp_path):
@@ -267,9 +282,6 @@ def test_reference_copy_is_small_evaluable_and_not_resumable(run_dir, tmp_path):
     assert cli("export", "--run", str(ref), "--format", "onnx", "--out", str(tmp_path / "o")).exit_code == 0
     result = cli("train", "--resume", "--run", str(ref), "--episodes", "6")
     assert result.exit_code == 2 and "policy-only" in result.output
-
-
-REFERENCE = Path(__file__).resolve().parents[1] / "runs" / "reference"
 
 
 @pytest.mark.parametrize("ref", sorted(p.parent.parent.name for p in REFERENCE.glob("*/checkpoints/latest.pt")))

@@ -1,7 +1,7 @@
 """The rollout routine: a batched env driven by a policy, one transition per sub-env per step.
 
 The same `Rollout` serves in-process training, Ray workers (later) and evaluation. A policy
-is any callable `obs (n, N, 10) float32 -> actions (n, N, 2) in [-1, 1]`.
+is any callable `obs (n, N, D) float32 (D = env.obs_dim, 12 by default) -> actions (n, N, 2) in [-1, 1]`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ Policy = Callable[[np.ndarray], np.ndarray]
 class Transitions(NamedTuple):
     """n transitions of an N-UAV swarm (a rollout step, or a replay sample).
 
-    obs, next_obs (n, N, 10) float32; action (n, N, 2) float32 in [-1, 1] as applied (noise
+    obs, next_obs (n, N, D) float32; action (n, N, 2) float32 in [-1, 1] as applied (noise
     included); reward (n, N) float32; terminated (n, N) bool (no bootstrap for that UAV);
     truncated (n,) bool (time limit); valid (n, N) bool (the UAV took part in the step).
     """
@@ -64,7 +64,7 @@ class Rollout:
         self.obs = env.obs
 
     def reset(self, seed: int | None = None) -> np.ndarray:
-        """Start every sub-environment afresh; returns obs (n, N, 10)."""
+        """Start every sub-environment afresh; returns obs (n, N, D)."""
         self.obs = self.env.reset(seed=seed)
         if self.noise is not None:
             self.noise.reset()

@@ -115,7 +115,7 @@ class SwarmParallelEnv(ParallelEnv):
         return obs, rewards, terms, truncs, infos
 
     def state(self) -> np.ndarray:
-        """Global state (10 N,) float32: every UAV's observation concatenated."""
+        """Global state (D N,) float32 (D = obs_dim): every UAV's observation concatenated."""
         return self.core.state()[0]
 
     def render(self) -> None:
