@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
@@ -188,3 +189,43 @@ def test_ship_reference_keeps_a_better_shipped_run_unless_told_to_replace(tmp_pa
     assert "masac-ca: kept" in out and shipped_from() == better
     out = subprocess.run([*cmd, "--replace"], capture_output=True, text=True, timeout=300, check=True).stdout
     assert "masac-ca: " + str(root / "masac-ca-s0") in out and shipped_from() == worse
+
+
+def _study_run(tmp_path: Path, name: str, *study: str) -> tuple[dict, dict]:
+    """Two episodes of configs/shield.toml with untrained actors (no updates: learning starts
+    past the run), through scripts/shield_study.py (`study` flags) or, with none, swarmctl itself;
+    returns (episode records, replay arrays) and the study's JSON line (or {})."""
+    run = tmp_path / name
+    train = ["train", "--workers", "0", "--config", str(ROOT / "configs" / "shield.toml"), "--seed", "4",
+             "--episodes", "2", "--run", str(run), "--set", "sac.hidden=[32, 32]", "--set", "train.learning_starts=100000"]
+    cmd = [sys.executable, str(ROOT / "scripts" / "shield_study.py"), *study, *train] if study else \
+        [sys.executable, "-m", "swarmctl", *train]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout
+    with h5py.File(run / "run.h5", "r") as f:
+        n = int(f["replay"].attrs["size"])
+        data = {k: f["episodes"][k][:] for k in ("steps", "outcome", "return_leader", "return_wingmen")}
+        data |= {f"replay_{k}": f["replay"][k][:n] for k in ("action", "obs")}
+    return data, (json.loads(out.strip().splitlines()[-1]) if study else {})
+
+
+def test_shield_study_relabels_the_flown_actions_and_turns_the_shield_off(tmp_path):
+    plain, _ = _study_run(tmp_path, "plain")
+    relabel, rl = _study_run(tmp_path, "relabel", "--relabel")
+    for key in ("steps", "outcome", "return_leader", "return_wingmen", "replay_obs"):  # the same flights
+        np.testing.assert_array_equal(relabel[key], plain[key])
+    changed = (relabel["replay_action"] != plain["replay_action"]).any(axis=-1)  # (rows, N): commands replaced
+    assert rl["relabel"] and rl["episodes"] == 2 and rl["shield_overrides"] == int(changed.sum()) > 0
+    first = int(plain["steps"][0])  # rows of the first episode
+    both, off = _study_run(tmp_path, "off", "--relabel", "--shield-off-after", "1")
+    assert off["shield_off_after"] == 1
+    np.testing.assert_array_equal(both["replay_action"][:first], relabel["replay_action"][:first])
+    assert off["shield_overrides"] == int(changed[:first].sum())  # none relabelled once the shield is off
+    assert both["steps"][0] == plain["steps"][0]
+
+
+def test_shield_study_refuses_what_it_cannot_patch():
+    for args in (["--relabel", "train", "--workers", "2"], ["--relabel", "train", "--workers=1"], ["--relabel", "eval"],
+                 ["--shield-off-after", "0", "train"], ["train"]):
+        res = subprocess.run([sys.executable, str(ROOT / "scripts" / "shield_study.py"), *args],
+                             capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2 and res.stderr.startswith("error: ") and len(res.stderr.strip().splitlines()) == 1
