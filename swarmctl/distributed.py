@@ -62,6 +62,8 @@ class _Feed:
         tr.times.setdefault("wait", 0.0)
 
     def extra(self) -> dict:
+        """The progress fields only workers have: env steps per s of busy time per worker,
+        mean policy lag (weight versions), the newest version, restarts so far."""
         pool = self.pool
         rates = tuple(s.steps / s.busy_time if s.busy_time > 0 else 0.0 for s in pool.slots)
         return {"worker_steps_per_s": rates, "policy_lag": float(np.mean(self.lags)) if self.lags else 0.0,

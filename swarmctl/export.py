@@ -53,6 +53,7 @@ class RoleActor(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs (B, D) float32, normalised as policy.json says -> actions (B, 2) in [-1, 1]."""
         return torch.tanh(self.net(obs))
 
 

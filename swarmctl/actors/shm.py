@@ -128,10 +128,12 @@ class FragmentLayout(NamedTuple):
 
     @property
     def nbytes(self) -> int:
+        """Bytes of one fragment slot: a header, the transitions, then the episode records (their end offset)."""
         return self.episodes.nbytes
 
     @property
     def fingerprint(self) -> int:
+        """One int for both layouts: worker and learner check they agree before any fragment."""
         return self.transitions.fingerprint ^ self.episodes.fingerprint
 
 
