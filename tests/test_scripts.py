@@ -221,11 +221,18 @@ def test_shield_study_relabels_the_flown_actions_and_turns_the_shield_off(tmp_pa
     np.testing.assert_array_equal(both["replay_action"][:first], relabel["replay_action"][:first])
     assert off["shield_overrides"] == int(changed[:first].sum())  # none relabelled once the shield is off
     assert both["steps"][0] == plain["steps"][0]
+    priced, cost = _study_run(tmp_path, "cost", "--cost-after", "1", "1000")  # the same flights, a price from episode 2
+    assert cost["cost_after"] == 1 and cost["cost"] == 1000.0
+    np.testing.assert_array_equal(priced["replay_obs"], plain["replay_obs"])
+    for role in ("return_leader", "return_wingmen"):
+        assert priced[role][0] == plain[role][0]  # no price in episode 1
+    paid = (plain["return_leader"][1] - priced["return_leader"][1] + plain["return_wingmen"][1] - priced["return_wingmen"][1]) / 1000.0
+    assert abs(paid - round(paid)) < 0.01 and 0 < round(paid) <= cost["shield_overrides"]  # 1000 per overridden UAV-step
 
 
 def test_shield_study_refuses_what_it_cannot_patch():
     for args in (["--relabel", "train", "--workers", "2"], ["--relabel", "train", "--workers=1"], ["--relabel", "eval"],
-                 ["--shield-off-after", "0", "train"], ["train"]):
+                 ["--shield-off-after", "0", "train"], ["--cost-after", "5", "x", "train"], ["train"]):
         res = subprocess.run([sys.executable, str(ROOT / "scripts" / "shield_study.py"), *args],
                              capture_output=True, text=True, timeout=60)
         assert res.returncode == 2 and res.stderr.startswith("error: ") and len(res.stderr.strip().splitlines()) == 1
