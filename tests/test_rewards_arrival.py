@@ -317,17 +317,8 @@ def test_masac_baseline_terms():
 
 def test_dtgo_reaches_a_wingman_holding_early():
     """A wingman that arrives early holds at the goal but keeps paying -C7 |0 - t_go,0|."""
-    from tests.helpers import make_env as _make_env
-
-    env = _make_env()
-    env.reset(
-        scenario={
-            "leader": {"x": 2000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
-            "wingmen": [{"x": 7450.0, "y": 4000.0, "heading": 0.0, "speed": 200.0}],
-            "goal": {"x": 8000.0, "y": 4000.0},
-            "obstacles": [],
-        }
-    )
+    env = make_env()
+    env.reset(scenario=scenario(uav(2000, 4000, 0.0, 150.0), [uav(7450, 4000, 0.0, 200.0)], goal=(8000.0, 4000.0), obstacles=()))
     first = env.step(np.zeros((1, 2, 2)))
     assert env.arrived[0, 1] and not env.arrived[0, 0]
     second = env.step(np.zeros((1, 2, 2)))
@@ -339,17 +330,8 @@ def test_dtgo_reaches_a_wingman_holding_early():
 
 
 def test_leaving_the_plane_costs_p1_in_edge():
-    from tests.helpers import make_env as _make_env
-
-    env = _make_env()
-    env.reset(
-        scenario={
-            "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
-            "wingmen": [{"x": 9950.0, "y": 4000.0, "heading": 0.0, "speed": 200.0}],
-            "goal": {"x": 5000.0, "y": 7000.0},
-            "obstacles": [],
-        }
-    )
+    env = make_env()
+    env.reset(scenario=scenario(uav(5000, 4000, 0.0, 150.0), [uav(9950, 4000, 0.0, 200.0)], goal=(5000.0, 7000.0), obstacles=()))
     res = env.step(np.zeros((1, 2, 2)))
     assert not env.alive[0, 1] and res.terminated[0, 1]
     assert res.terms[0, 1, TERMS.index("edge")] == P1_ROLE[1]
