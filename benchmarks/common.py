@@ -21,6 +21,11 @@ def summarize(rates: list[float]) -> dict[str, Any]:
     return {"median": med, "min": min(rates), "max": max(rates), "iqr_rel": float((q[1] - q[0]) / med) if med else 0.0}
 
 
+def verdict(ok: bool) -> str:
+    """A target's verdict as rich markup: green MET or red NOT MET."""
+    return "[green]MET[/green]" if ok else "[red]NOT MET[/red]"
+
+
 def rounded(obj: Any, digits: int = 6) -> Any:
     """obj with every float rounded to `digits` significant digits (for a compact JSON)."""
     if isinstance(obj, float):

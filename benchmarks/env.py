@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from common import machine_info, rounded, summarize, timed  # benchmarks/common.py
+from common import machine_info, rounded, summarize, timed, verdict  # benchmarks/common.py
 from swarmctl.config import Config
 from swarmctl.env import SwarmEnv
 
@@ -310,9 +310,6 @@ def print_table(report: dict[str, Any]) -> None:
             f"  fit state = {sf['fixed_bytes']:,.0f} + {sf['bytes_per_env']:,.1f} n  (r2 {sf['r2']:.6f});  "
             f"step peak = {pf['fixed_bytes']:,.0f} + {pf['bytes_per_env']:,.1f} n  (r2 {pf['r2']:.6f})"
         )
-
-    def verdict(ok: bool) -> str:
-        return "[green]MET[/green]" if ok else "[red]NOT MET[/red]"
 
     console.print(
         f"UAV-steps/s at 1024 envs, 1 wingman, 1 obstacle: {report['uav_steps_per_s_1024']:,.0f} "

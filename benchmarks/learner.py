@@ -79,7 +79,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from common import machine_info as base_machine_info, rounded, summarize, time_boxed, timed, usable_cpus  # benchmarks/common.py
+from common import machine_info as base_machine_info, rounded, summarize, time_boxed, timed, usable_cpus, verdict  # benchmarks/common.py
 from matmul_floor import gflop, products_step, update_products  # benchmarks/matmul_floor.py
 from naive_sac import Naive  # benchmarks/naive_sac.py
 from swarmctl.config import EnvConfig, SacConfig
@@ -273,9 +273,6 @@ def print_table(report: dict[str, Any]) -> None:
         f"{report['joint_updates_per_s_autograd']:,.1f}/s ({report['speedup_vs_autograd']:.2f}x); bf16 (autograd) "
         f"{report['joint_updates_per_s_bf16']:,.1f}/s; plain critics {report['joint_updates_per_s_plain_critics']:,.1f}/s"
     )
-
-    def verdict(ok: bool) -> str:
-        return "[green]MET[/green]" if ok else "[red]NOT MET[/red]"
 
     console.print(
         f"joint updates/s at 1 leader + 1 wingman: {report['joint_updates_per_s']:,.1f} "
