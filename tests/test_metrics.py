@@ -7,6 +7,7 @@ import pytest
 
 from swarmctl.env import OUTCOMES
 from tests.helpers import make_env
+from tests.placement import scenario, uav
 
 
 def run_episode(env, action):
@@ -22,12 +23,7 @@ def test_straight_line_in_formation():
     # Leader flies straight at the goal, the wingman sits exactly in its slot Q1 = L + (300, 0).
     env = make_env()
     env.reset(
-        scenario={
-            "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
-            "wingmen": [{"x": 5300.0, "y": 4000.0, "heading": 0.0, "speed": 150.0}],
-            "goal": {"x": 8000.0, "y": 4000.0},
-            "obstacles": [],
-        }
+        scenario=scenario(uav(5000, 4000), [uav(5300, 4000)], goal=(8000, 4000), obstacles=())
     )
     rec, res = run_episode(env, np.zeros((1, 2, 2)))
     # Wingman enters the 400 m goal circle (x >= 7600) at step 16 (x = 7700), the leader at
@@ -51,12 +47,7 @@ def test_circling_until_timeout(turn, abrupt):
     # Both UAVs circle at constant turn rate far from the goal until the 20-step time limit.
     env = make_env(max_steps=20, auto_reset=False)
     env.reset(
-        scenario={
-            "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
-            "wingmen": [{"x": 5000.0, "y": 3000.0, "heading": 0.0, "speed": 200.0}],
-            "goal": {"x": 9500.0, "y": 7500.0},
-            "obstacles": [],
-        }
+        scenario=scenario(uav(5000, 4000), [uav(5000, 3000, speed=200)], goal=(9500, 7500), obstacles=())
     )
     # leader turns at turn * 0.6 rad/s, the wingman at (turn / 2) * 1.2 rad/s: the same rate
     rec, _ = run_episode(env, np.array([[[0.0, turn], [0.0, turn / 2]]]))
@@ -77,12 +68,10 @@ def test_circling_until_timeout(turn, abrupt):
 def test_collisions_are_counted_per_uav():
     env = make_env()
     env.reset(
-        scenario={
-            "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
-            "wingmen": [{"x": 5000.0, "y": 5000.0, "heading": 0.0, "speed": 400.0}],
-            "goal": {"x": 5000.0, "y": 7000.0},
-            "obstacles": [{"x": 5300.0, "y": 5000.0, "radius": 200.0}, {"x": 5400.0, "y": 4000.0, "radius": 200.0}],
-        }
+        scenario=scenario(
+            uav(5000, 4000), [uav(5000, 5000, speed=400)], goal=(5000, 7000),
+            obstacles=((5300, 5000, 200), (5400, 4000, 200)),
+        )
     )
     rec, res = run_episode(env, np.zeros((1, 2, 2)))
     # wingman destroyed at step 1 (swept from 5000 to 5400 through the zone at 5300)
@@ -101,12 +90,7 @@ def test_arrival_window_is_a_time(wingman_x, window, outcome, gap):
     # same speed arrives 6 s (60 steps) later -- inside T_max = 10 s, outside a 1 s window.
     env = make_env(dt=0.1, arrival_window=window)
     env.reset(
-        scenario={
-            "leader": {"x": 5000.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
-            "wingmen": [{"x": wingman_x, "y": 4000.0, "heading": 0.0, "speed": 150.0}],
-            "goal": {"x": 8000.0, "y": 4000.0},
-            "obstacles": [],
-        }
+        scenario=scenario(uav(5000, 4000), [uav(wingman_x, 4000)], goal=(8000, 4000), obstacles=())
     )
     rec, _ = run_episode(env, np.zeros((1, 2, 2)))
     assert OUTCOMES[rec.outcome[0]] == outcome
