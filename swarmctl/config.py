@@ -37,6 +37,7 @@ ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
 OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2")
+SHIELD_ROLES = ("all", "leader", "wingmen")  # env.shield_roles: whose commands the geofence shield filters
 BACKWARDS = ("autograd", "fused", "compiled")  # how SacLearner computes gradients (sac.backward)
 # the paper's 10 | masac-ca+'s 16 on it | 10 with goal and zone in the body frame | 16 on that | 12: that and the leader's speed
 # and t_go gap | 14: that and the second-nearest zone
@@ -108,6 +109,7 @@ class EnvConfig:
     shield_horizon: float = 0.0  # s; > 0: the geofence shield looks this far ahead (env/shield.py; not in the paper)
     shield_margin: float = 100.0  # m the shield keeps from every zone rim and plane edge
     shield_fraction: float = 1.0  # share of training episodes flown with the shield (drawn per episode)
+    shield_roles: str = "all"  # UAVs the shield flies: "all" | "leader" | "wingmen" (the others fly their own commands)
     leader: RoleLimits = field(
         default_factory=lambda: RoleLimits(speed_min=100.0, speed_max=200.0, accel_max=3.0, turn_rate_max=0.6)
     )
@@ -128,6 +130,7 @@ class EnvConfig:
         _check(self.obstacles_max == 0 or self.obstacles >= 1, "obstacles", "must be >= 1 when obstacles_max > 0")
         _check(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
         _check(0.0 <= self.shield_fraction <= 1.0, "shield_fraction", f"must be in [0, 1], got {self.shield_fraction}")
+        _check(self.shield_roles in SHIELD_ROLES, "shield_roles", f"must be one of {SHIELD_ROLES}, got {self.shield_roles!r}")
         _check(self.arrival_window > 0, "arrival_window", f"must be > 0, got {self.arrival_window}")
         _check(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}, got {self.scenario!r}")
         _check(self.reward in REWARDS, "reward", f"must be one of {REWARDS}, got {self.reward!r}")

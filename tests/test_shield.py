@@ -84,6 +84,19 @@ def test_a_shield_fraction_shields_that_share_of_the_episodes_and_only_those():
     np.testing.assert_array_equal(hit, ~shielded)
 
 
+@pytest.mark.parametrize("roles, shielded", [("leader", 0), ("wingmen", 1)])
+def test_shield_roles_filter_only_that_role_and_leave_the_other_on_its_own_commands(roles, shielded):
+    plain, part = make_env(auto_reset=False, dt=0.1), make_env(auto_reset=False, dt=0.1, shield_horizon=2.0, shield_roles=roles)
+    plain.reset(scenario=scenario()), part.reset(scenario=scenario())  # both UAVs fly straight at the zone
+    other, moved = 1 - shielded, False
+    while not (plain.done.any() or part.done.any()):
+        plain.step(np.zeros((1, 2, 2))), part.step(np.zeros((1, 2, 2)))
+        if plain.alive[0, other] and part.alive[0, other]:
+            np.testing.assert_array_equal(part.pos[0, other], plain.pos[0, other])  # flies its command
+        moved |= bool((part.pos[0, shielded] != plain.pos[0, shielded]).any())
+    assert moved and part.shield_overrides > 0
+
+
 def test_a_shield_cost_takes_its_price_from_each_overridden_uav_and_changes_nothing_else():
     plain = make_env(auto_reset=False, dt=0.1, shield_horizon=2.0)
     costly = make_env(auto_reset=False, dt=0.1, shield_horizon=2.0, overrides=["reward.shield_cost=7"])
@@ -111,7 +124,8 @@ def test_the_shield_leaves_safe_commands_bit_for_bit_alone():
     assert shielded.shield_overrides == 0
 
 
-@pytest.mark.parametrize("override", ["env.shield_horizon=-1", "env.shield_margin=-5", "env.shield_fraction=1.5"])
+@pytest.mark.parametrize("override", ["env.shield_horizon=-1", "env.shield_margin=-5", "env.shield_fraction=1.5",
+                                      "env.shield_roles=pilots"])
 def test_bad_shield_settings_name_the_key(override):
     with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):
         load_config(None, [override])

@@ -75,9 +75,15 @@ def clearance(cand: np.ndarray, pos: np.ndarray, heading: np.ndarray, speed: np.
 def shield_actions(env, a: np.ndarray) -> np.ndarray:
     """The actions (n, N, 2) in [-1, 1] the shield lets `env` (a SwarmEnv, before its step) fly for
     commands `a` (n, N, 2) in [-1, 1], in the episodes it shields (`env.shielded`, (n,) bool:
-    all, or a share `env.shield_fraction` drawn per episode); `a` itself when it changes nothing."""
+    all, or a share `env.shield_fraction` drawn per episode) and for the UAVs of
+    `env.cfg.shield_roles` ("all", "leader": UAV 0 only, "wingmen": UAVs 1..K); `a` itself
+    when it changes nothing."""
     cfg = env.cfg
     flying = env.alive & ~env.arrived & (env.shielded & ~env.done)[:, None]
+    if cfg.shield_roles == "leader":
+        flying[:, 1:] = False  # `flying` is a fresh array
+    elif cfg.shield_roles == "wingmen":
+        flying[:, 0] = False
     e, u = np.nonzero(flying)
     if e.size == 0:
         return a
