@@ -228,11 +228,16 @@ def test_shield_study_relabels_the_flown_actions_and_turns_the_shield_off(tmp_pa
         assert priced[role][0] == plain[role][0]  # no price in episode 1
     paid = (plain["return_leader"][1] - priced["return_leader"][1] + plain["return_wingmen"][1] - priced["return_wingmen"][1]) / 1000.0
     assert abs(paid - round(paid)) < 0.01 and 0 < round(paid) <= cost["shield_overrides"]  # 1000 per overridden UAV-step
+    lead, roles = _study_run(tmp_path, "roles", "--roles-after", "1", "leader")  # episode 2: the wingmen unshielded
+    assert roles["roles_after"] == 1 and roles["roles"] == "leader"
+    np.testing.assert_array_equal(lead["replay_action"][:first], plain["replay_action"][:first])
+    assert lead["steps"][0] == plain["steps"][0] and lead["return_wingmen"][0] == plain["return_wingmen"][0]
 
 
 def test_shield_study_refuses_what_it_cannot_patch():
     for args in (["--relabel", "train", "--workers", "2"], ["--relabel", "train", "--workers=1"], ["--relabel", "eval"],
-                 ["--shield-off-after", "0", "train"], ["--cost-after", "5", "x", "train"], ["train"]):
+                 ["--shield-off-after", "0", "train"], ["--cost-after", "5", "x", "train"],
+                 ["--roles-after", "5", "pilots", "train"], ["--roles-after", "5"], ["train"]):
         res = subprocess.run([sys.executable, str(ROOT / "scripts" / "shield_study.py"), *args],
                              capture_output=True, text=True, timeout=60)
         assert res.returncode == 2 and res.stderr.startswith("error: ") and len(res.stderr.strip().splitlines()) == 1
