@@ -117,7 +117,7 @@ def run_exported(fmt: str, path: Path, obs: np.ndarray) -> np.ndarray:
 
 def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     """What `policy.json` holds: roles, observation layout and normalisation, action scaling, and
-    whether the actors were trained behind the geofence shield (look-ahead s, margin m)."""
+    whether the actors were trained behind the geofence shield (look-ahead s, margin m, the roles it flew)."""
     cfg = policy.cfg
     env = cfg.env
     text = to_toml(cfg)
@@ -140,6 +140,7 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
 
     shielded = env.shield_horizon > 0
     shield = {"trained_with_shield": shielded, "horizon_s": env.shield_horizon, "margin_m": env.shield_margin,
+              "roles": env.shield_roles,
               "note": ("trained behind the geofence shield (swarmctl.env.shield, docs/model.md deviation 37): fly these "
                        "actors behind it; on their own they fly into zones") if shielded else
                       "trained without the geofence shield; it can be added in flight (swarmctl eval --shield 2)"}

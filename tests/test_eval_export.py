@@ -165,6 +165,7 @@ def test_eval_with_the_shield_is_labelled_and_stored_with_its_settings(run_dir):
     with h5py.File(run_dir / "run.h5", "r") as f:
         assert f["eval/dt0.5-paper-seed12345-shield3-latest"].attrs["shield_horizon"] == 3.0
         assert f["eval/dt0.5-paper-seed12345-latest"].attrs["shield_horizon"] == 0.0
+        assert f["eval/dt0.5-paper-seed12345-shield3-latest"].attrs["shield_roles"] == "all"
     shown = " ".join(cli("inspect", str(run_dir)).output.split())  # rich may wrap the titles
     assert "seed 12345, shield 3 s" in shown and "seed 12345, shield 0" not in shown
 
@@ -235,7 +236,7 @@ def test_export_of_a_shielded_policy_says_it_needs_the_shield(tmp_path):
     assert result.exit_code == 0, result.output
     assert "trained behind the geofence shield (2 s, 100 m)" in " ".join(result.output.split())
     shield = json.loads((tmp_path / "st" / "policy.json").read_text())["shield"]
-    assert shield == {"trained_with_shield": True, "horizon_s": 2.0, "margin_m": 100.0, "note": shield["note"]}
+    assert shield == {"trained_with_shield": True, "horizon_s": 2.0, "margin_m": 100.0, "roles": "all", "note": shield["note"]}
     assert "swarmctl.env.shield" in shield["note"]
 
 
