@@ -239,6 +239,7 @@ class RewardConfig:
     tgo_speed_floor: float = 100.0  # m/s: closing speed floor in t_go = d / V_C (the slowest UAV speed; 1 m/s before session 22)
     slot_shaping: float = 0.05  # masac-ca+ only: the follow term also has -slot_shaping * |P_k - Q_k| (per m)
     shield_cost: float = 0.0  # reward taken from a UAV per step the geofence shield overrides it (not in the paper)
+    shield_cost_wingman_factor: float = 1.0  # a wingman pays this multiple of shield_cost per override
     leader: RoleReward = field(
         default_factory=lambda: RoleReward(
             goal_reward=2000.0, heading_coef=10.0, formation_coef=300.0, stagnation_coef=0.1, time_coef=-0.6,
@@ -272,7 +273,7 @@ class RewardConfig:
             "tgo_obs_cap",
             "tgo_speed_floor",
         )
-        _non_negative(self, "slot_shaping", "shield_cost")
+        _non_negative(self, "slot_shaping", "shield_cost", "shield_cost_wingman_factor")
         _non_negative(self, "formation_reward", "mission_reward", "reachstep_max", "reachstep_slope")
 
 

@@ -111,6 +111,19 @@ def test_a_shield_cost_takes_its_price_from_each_overridden_uav_and_changes_noth
     assert charged == plain.shield_overrides > 0
 
 
+def test_a_wingman_factor_scales_only_the_wingmen_price():
+    plain = make_env(auto_reset=False, dt=0.1, shield_horizon=2.0)
+    costly = make_env(auto_reset=False, dt=0.1, shield_horizon=2.0,
+                      overrides=["reward.shield_cost=7", "reward.shield_cost_wingman_factor=3"])
+    plain.reset(scenario=scenario()), costly.reset(scenario=scenario())
+    paid = np.zeros(2)
+    while not plain.done.all():
+        gap = np.round(plain.step(np.zeros((1, 2, 2))).reward - costly.step(np.zeros((1, 2, 2))).reward, 9)[0]
+        assert gap[0] in (0.0, 7.0) and gap[1] in (0.0, 21.0)
+        paid += gap > 0
+    assert paid.sum() == plain.shield_overrides and paid.min() > 0  # both roles were overridden and charged
+
+
 def test_the_shield_leaves_safe_commands_bit_for_bit_alone():
     far = scenario(obstacles=[{"x": 1000.0, "y": 7000.0, "radius": 200.0}])
     plain, shielded = make_env(auto_reset=False, dt=0.1), make_env(auto_reset=False, dt=0.1, shield_horizon=3.0)
@@ -125,7 +138,7 @@ def test_the_shield_leaves_safe_commands_bit_for_bit_alone():
 
 
 @pytest.mark.parametrize("override", ["env.shield_horizon=-1", "env.shield_margin=-5", "env.shield_fraction=1.5",
-                                      "env.shield_roles=pilots"])
+                                      "env.shield_roles=pilots", "reward.shield_cost_wingman_factor=-1"])
 def test_bad_shield_settings_name_the_key(override):
     with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):
         load_config(None, [override])

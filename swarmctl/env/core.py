@@ -283,7 +283,9 @@ class SwarmEnv:
         terms = self._reward_fn(ctx, rc)
         reward = np.einsum("nut,ut->nu", terms, self.weights)
         if overridden is not None and rc.shield_cost > 0:
-            reward = reward - rc.shield_cost * overridden  # the price of leaning on the autopilot
+            price = np.full(overridden.shape[1], rc.shield_cost)  # (N,) per override: the leader's, then the wingmen's
+            price[1:] *= rc.shield_cost_wingman_factor
+            reward = reward - price * overridden  # the price of leaning on the autopilot
 
         in_formation = live & (alive[:, 1:] & (slot_dist <= rc.formation_sigma)).all(axis=1)
         near_leader = live & (alive[:, 1:] & (leader_dist <= rc.coordination_distance)).all(axis=1)
