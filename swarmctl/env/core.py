@@ -17,7 +17,7 @@ from swarmctl.config import EnvConfig, RewardConfig
 from swarmctl.env import metrics as M
 from swarmctl.env.geometry import norm2, segment_distance, time_to_go, wrap_angle
 from swarmctl.env.observations import nearest_obstacle, obs_dim, observe
-from swarmctl.env.rewards import REWARD_FUNCTIONS, StepContext
+from swarmctl.env.rewards import REWARD_FUNCTIONS, StepContext, per_role
 from swarmctl.env.scenarios import Layout, generate, layout_from_placement
 from swarmctl.env.shield import shield_actions
 from swarmctl.errors import ActionError
@@ -283,8 +283,7 @@ class SwarmEnv:
         terms = self._reward_fn(ctx, rc)
         reward = np.einsum("nut,ut->nu", terms, self.weights)
         if overridden is not None and rc.shield_cost > 0:
-            price = np.full(overridden.shape[1], rc.shield_cost)  # (N,) per override: the leader's, then the wingmen's
-            price[1:] *= rc.shield_cost_wingman_factor
+            price = per_role(rc.shield_cost, rc.shield_cost * rc.shield_cost_wingman_factor, overridden.shape[1])  # (N,)
             reward = reward - price * overridden  # the price of leaning on the autopilot
 
         in_formation = live & (alive[:, 1:] & (slot_dist <= rc.formation_sigma)).all(axis=1)

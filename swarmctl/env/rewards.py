@@ -65,7 +65,8 @@ class StepContext:
     window_steps: float
 
 
-def _per_role(leader: float, wingman: float, n_uavs: int) -> np.ndarray:
+def per_role(leader: float, wingman: float, n_uavs: int) -> np.ndarray:
+    """A (n_uavs,) array of a per-UAV coefficient: `leader` for UAV 0, `wingman` for the rest."""
     out = np.full(n_uavs, wingman)
     out[0] = leader
     return out
@@ -75,20 +76,20 @@ def _edge(c: StepContext, rc: RewardConfig) -> np.ndarray:
     """Eq. (6): C * sum over the four edges of max(0, (S - dist_d) / S); S, C halve inside D2.
     Leaving the plane costs the collision penalty P1 (the UAV is lost, as on a collision)."""
     n_uavs = c.pos.shape[1]
-    s1 = _per_role(rc.leader.boundary_threshold, rc.wingman.boundary_threshold, n_uavs)
-    c1 = _per_role(rc.leader.boundary_coef, rc.wingman.boundary_coef, n_uavs)
+    s1 = per_role(rc.leader.boundary_threshold, rc.wingman.boundary_threshold, n_uavs)
+    c1 = per_role(rc.leader.boundary_coef, rc.wingman.boundary_coef, n_uavs)
     near = c.dist_goal < rc.proximity_threshold
     s = np.where(near, 0.5 * s1, s1)
     coef = np.where(near, 0.5 * c1, c1)
     x = np.maximum(0.0, (s[..., None] - c.edge_dist) / s[..., None])
-    p1 = _per_role(rc.leader.collision_penalty, rc.wingman.collision_penalty, n_uavs)
+    p1 = per_role(rc.leader.collision_penalty, rc.wingman.collision_penalty, n_uavs)
     return np.where(c.left, p1, coef * (x[..., 0] + x[..., 1] + x[..., 2] + x[..., 3])) + 0.0
 
 
 def _obstacle(c: StepContext, rc: RewardConfig) -> np.ndarray:
     """Eq. (7): P1 on collision, else sum over zones of (d_O - 3 R_O) / (20 R_O) inside 3 R_O."""
     n_uavs = c.pos.shape[1]
-    p1 = _per_role(rc.leader.collision_penalty, rc.wingman.collision_penalty, n_uavs)
+    p1 = per_role(rc.leader.collision_penalty, rc.wingman.collision_penalty, n_uavs)
     r = c.obst_radius[:, None, :]
     ramp = np.where(c.obst_dist <= 3.0 * r, (c.obst_dist - 3.0 * r) / (20.0 * r), 0.0).sum(axis=-1)
     return np.where(c.hit, p1, ramp) + 0.0
@@ -123,8 +124,8 @@ def masac_ca_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     terms[..., EDGE] = _edge(c, rc)
     terms[..., OBS] = _obstacle(c, rc)
     # Eq. (8): P on the arrival step, else -C2 |phi| with phi = psi - theta.
-    p = _per_role(rc.leader.goal_reward, rc.wingman.goal_reward, n_uavs)
-    c2 = _per_role(rc.leader.heading_coef, rc.wingman.heading_coef, n_uavs)
+    p = per_role(rc.leader.goal_reward, rc.wingman.goal_reward, n_uavs)
+    c2 = per_role(rc.leader.heading_coef, rc.wingman.heading_coef, n_uavs)
     terms[..., GOAL] = np.where(c.arrived_now, p, -c2 * np.abs(c.heading_error))
     # Eq. (9): C3 exp(-d_i^2 / 2 sigma^2) while the leader's of = 0 and win = 0.
     gauss = np.exp(-(c.slot_dist**2) / (2.0 * rc.formation_sigma**2))
@@ -133,10 +134,10 @@ def masac_ca_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     terms[:, 0, FOLLOW] = np.where(formation_on[:, 0], rc.leader.formation_coef * gauss.sum(axis=1), 0.0)
     terms[:, 1:, FOLLOW] = np.where(formation_on, rc.wingman.formation_coef * gauss, 0.0)
     # Eq. (10): -C4 N_S while the displacement stays below N_max.
-    c4 = _per_role(rc.leader.stagnation_coef, rc.wingman.stagnation_coef, n_uavs)
+    c4 = per_role(rc.leader.stagnation_coef, rc.wingman.stagnation_coef, n_uavs)
     terms[..., STAGNATION] = np.where(c.stagnating, -c4 * c.stagnation, 0.0)
     # Eq. (11): C5 per step while neither arrived nor crashed.
-    c5 = _per_role(rc.leader.time_coef, rc.wingman.time_coef, n_uavs)
+    c5 = per_role(rc.leader.time_coef, rc.wingman.time_coef, n_uavs)
     terms[..., TIME] = np.where(flying_after, c5, 0.0)
     # Eq. (12): count of wingmen within D3 whose velocity differs from the leader's by < C6.
     dv = norm2(c.vel[:, 1:] - c.vel[:, :1])
@@ -171,7 +172,7 @@ def masac_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     terms = np.zeros((n, n_uavs, len(TERMS)))
     terms[..., EDGE] = _edge(c, rc)
     terms[..., OBS] = _obstacle(c, rc)
-    p = _per_role(rc.leader.goal_reward, rc.wingman.goal_reward, n_uavs)
+    p = per_role(rc.leader.goal_reward, rc.wingman.goal_reward, n_uavs)
     terms[..., GOAL] = np.where(c.arrived_now, p, -m.goal_distance_coef * c.dist_goal)
     near = c.leader_dist <= m.formation_distance
     terms[:, 1:, FOLLOW] = np.where(near, m.formation_reward, -m.formation_distance_coef * c.leader_dist)
