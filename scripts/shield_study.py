@@ -114,13 +114,19 @@ def _parse(argv: list[str]) -> list[str]:
         STUDY["off_after"] = int(rest.pop(0))
     if STUDY["off_after"] is None and not STUDY["relabel"] and STUDY["cost_after"] is None and STUDY["roles_after"] is None:
         sys.exit(_fail("give --shield-off-after N, --relabel, --cost-after N C and/or --roles-after N R before the swarmctl command"))
-    if not rest or rest[0] != "train":
+    check_in_process_train(rest)
+    return rest
+
+
+def check_in_process_train(args: list[str]) -> None:
+    """Exit 2 with a one-line error unless `args` is a `swarmctl train` in process (the
+    study patches do not reach Ray workers). Shared with scripts/shield_teacher.py."""
+    if not args or args[0] != "train":
         sys.exit(_fail("the swarmctl command must be train"))
-    workers = [rest[i + 1] for i, a in enumerate(rest[:-1]) if a == "--workers"]
-    workers += [a.split("=", 1)[1] for a in rest if a.startswith("--workers=")]
+    workers = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--workers"]
+    workers += [a.split("=", 1)[1] for a in args if a.startswith("--workers=")]
     if any(w != "0" for w in workers):  # swarmctl train's default is 0
         sys.exit(_fail("the study patches run in process: pass --workers 0"))
-    return rest
 
 
 def _fail(message: str) -> int:

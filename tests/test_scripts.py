@@ -234,6 +234,22 @@ def test_shield_study_relabels_the_flown_actions_and_turns_the_shield_off(tmp_pa
     assert lead["steps"][0] == plain["steps"][0] and lead["return_wingmen"][0] == plain["return_wingmen"][0]
 
 
+def test_shield_teacher_collects_every_override_and_steps_the_actors(tmp_path):
+    run = tmp_path / "teach"
+    train = ["train", "--workers", "0", "--config", str(ROOT / "configs" / "shield.toml"), "--seed", "4", "--episodes", "2",
+             "--run", str(run), "--set", "sac.hidden=[32, 32]", "--set", "train.learning_starts=50"]
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "shield_teacher.py"), "--min-rows", "1", "--batch", "8", *train],
+                         capture_output=True, text=True, timeout=300, check=True)
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    with h5py.File(run / "run.h5", "r") as f:
+        updates = int(f["episodes"]["steps"][:].sum()) - 50 + 1  # one update per env step once 50 rows are in
+    assert out["episodes"] == 2 and sum(out["overridden_rows"]) == out["shield_overrides"] > 0
+    assert 0 < out["supervised_steps"] <= updates and all(np.isfinite(out["loss_last_1000"]))
+    for args in (["--lr-scale", "0", "train"], ["--batch", "x", "train"], ["--min-rows", "2", "eval"], ["train", "--workers", "2"]):
+        bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "shield_teacher.py"), *args], capture_output=True, text=True, timeout=60)
+        assert bad.returncode == 2 and bad.stderr.startswith("error: ") and len(bad.stderr.strip().splitlines()) == 1
+
+
 def test_shield_study_refuses_what_it_cannot_patch():
     for args in (["--relabel", "train", "--workers", "2"], ["--relabel", "train", "--workers=1"], ["--relabel", "eval"],
                  ["--shield-off-after", "0", "train"], ["--cost-after", "5", "x", "train"],
