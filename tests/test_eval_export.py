@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from swarmctl.cli import app
 from swarmctl.policy import load_policy
+from swarmctl.sweep import evaluate_grid
 from tests.helpers import D
 
 SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32"]
@@ -146,6 +147,7 @@ BAD_EVAL = [
     (("--checkpoint", "oldest"), "--checkpoint"),
     (("--checkpoint", "ep3"), "no snapshot ep3 (it has 2, ep2..ep4)"),
     (("--shield", "-1"), "--shield"),
+    (("--actor", "best"), "--actor"),
 ]
 
 
@@ -168,6 +170,19 @@ def test_eval_with_the_shield_is_labelled_and_stored_with_its_settings(run_dir):
         assert f["eval/dt0.5-paper-seed12345-shield3-latest"].attrs["shield_roles"] == "all"
     shown = " ".join(cli("inspect", str(run_dir)).output.split())  # rich may wrap the titles
     assert "seed 12345, shield 3 s" in shown and "seed 12345, shield 0" not in shown
+
+
+def test_eval_flies_the_live_actor_on_request_and_labels_it(run_dir):
+    args = ("--run", str(run_dir), "--episodes", "10", "--obstacles", "2", "--dt", "0.5")
+    averaged, live = eval_json(*args), eval_json(*args, "--actor", "live")
+    obs = np.random.default_rng(1).normal(size=(8, 2, D)).astype(np.float32)
+    live_pol, avg_pol = load_policy(run_dir, averaged=False), load_policy(run_dir)
+    assert not np.allclose(live_pol.act(obs), avg_pol.act(obs))  # two different actors after 4 episodes
+    assert live == [r.summary() for r in evaluate_grid(live_pol, [(1, 2)], episodes=10, seed=12345, dt=0.5, keep=0)]
+    assert averaged == [r.summary() for r in evaluate_grid(avg_pol, [(1, 2)], episodes=10, seed=12345, dt=0.5, keep=0)]
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        assert f["eval/dt0.5-paper-seed12345-latest-live"].attrs["actor"] == "live"
+        assert f["eval/dt0.5-paper-seed12345-latest"].attrs["actor"] == "averaged"
 
 
 def test_eval_and_export_refuse_missing_runs(tmp_path):

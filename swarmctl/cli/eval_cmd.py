@@ -15,6 +15,7 @@ from swarmctl.sweep import FAIL_KEYS
 
 console = Console(stderr=True)
 SCENARIOS = ("paper", "random")
+ACTORS = ("averaged", "live")  # which actor `--actor` flies (swarmctl.policy.load_policy)
 
 
 def eval_(
@@ -29,6 +30,7 @@ def eval_(
     perturb_goal: bool = typer.Option(False, "--perturb-goal", help="Perturb the goal in frames 80-180 (robustness test)."),
     shield: Optional[float] = typer.Option(None, "--shield", help="Geofence shield look-ahead in s (0: off; default: the run's; not in the paper)."),
     checkpoint: str = typer.Option("latest", "--checkpoint", help="latest, best, or a snapshot ep<N> (train.snapshot_every)."),
+    actor: str = typer.Option("averaged", "--actor", help="averaged (the Polyak-averaged actor, sac.policy_avg_tau) or live (the one that trained)."),
     workers: int = typer.Option(0, "--workers", help="Ray workers to spread the episodes over (0: this process)."),
     label: Optional[str] = typer.Option(None, "--label", help="Name under /eval in run.h5 (default from the options)."),
     save: bool = typer.Option(True, "--save/--no-save", help="Store the results under /eval in run.h5 (--no-save: print only)."),
@@ -52,8 +54,10 @@ def eval_(
         fail(f"--workers must be >= 0, got {workers}")
     if shield is not None and not 0 <= shield <= 60:
         fail(f"--shield must be in [0, 60] s, got {shield:g}")
+    if actor not in ACTORS:
+        fail(f"--actor must be one of {', '.join(ACTORS)}, got {actor!r}")
     with user_errors():
-        pol = load_policy(run, checkpoint) if run is not None else random_policy()
+        pol = load_policy(run, checkpoint, averaged=actor == "averaged") if run is not None else random_policy()
         ks = parse_counts(wingmen, "--wingmen", minimum=1) if wingmen else [pol.cfg.env.wingmen]
         ms = parse_counts(obstacles, "--obstacles", minimum=0)
         shield_on = pol.cfg.env.shield_horizon if shield is None else shield  # s; 0: off
@@ -84,16 +88,16 @@ def eval_(
             from swarmctl.store.evalstore import eval_attrs, save_eval
 
             name = label or (f"dt{dt:g}-{scenario or pol.cfg.env.scenario}-seed{seed}{'-perturb' if perturb_goal else ''}"
-                             f"{f'-shield{shield_on:g}' if shield_on > 0 else ''}-{checkpoint}")
+                             f"{f'-shield{shield_on:g}' if shield_on > 0 else ''}-{checkpoint}{'-live' if actor == 'live' else ''}")
             attrs = eval_attrs(pol, checkpoint=checkpoint, dt=dt, seed=seed, episodes=episodes, scenario=scenario,
-                               perturb_goal=perturb_goal, shield=shield)
+                               perturb_goal=perturb_goal, shield=shield, actor=actor)
             save_eval(run / "run.h5", name, results, attrs)
     summaries = [r.summary() for r in results]
     if as_json:
         typer.echo(json.dumps(summaries))
         return
     out_console().print(table_of(summaries, title=f"{pol.algo} ({pol.source}), dt {dt:g} s, seed {seed}"
-                                 + (f", shield {shield_on:g} s" if shield_on > 0 else "")))
+                                 + (f", shield {shield_on:g} s" if shield_on > 0 else "") + (", live actor" if actor == "live" else "")))
 
 
 def table_of(summaries: list[dict], title: str) -> Table:

@@ -43,16 +43,17 @@ def check_writable(run_dir: Path) -> None:
 
 
 def eval_attrs(policy, *, checkpoint: str, dt: float, seed: int, episodes: int, scenario: str | None = None,
-               perturb_goal: bool = False, shield: float | None = None) -> dict[str, Any]:
+               perturb_goal: bool = False, shield: float | None = None, actor: str = "averaged") -> dict[str, Any]:
     """The attributes `/eval/<label>` records about an evaluation of `policy` (a
     `swarmctl.policy.LoadedPolicy`): dt in s, the evaluation seed, episodes per cell, the
-    geofence shield's look-ahead in s (0: off; None: the run's), its margin in m and the roles it flies."""
+    geofence shield's look-ahead in s (0: off; None: the run's), its margin in m, the roles it
+    flies, and which actor flew ("averaged" or "live", `swarmctl eval --actor`)."""
     env = policy.cfg.env
     return {"policy": policy.algo, "checkpoint": checkpoint, "source": policy.source, "dt": dt, "seed": seed,
             "scenario": scenario or env.scenario, "perturb_goal": perturb_goal, "episodes": episodes,
             "episodes_trained": policy.episodes_trained,
             "shield_horizon": float(env.shield_horizon if shield is None else shield), "shield_margin": float(env.shield_margin),
-            "shield_roles": env.shield_roles}
+            "shield_roles": env.shield_roles, "actor": actor}
 
 
 def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> None:
