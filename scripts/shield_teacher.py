@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections import deque
 
 import numpy as np
 import torch
@@ -45,7 +46,7 @@ from swarmctl.training import Trainer
 from shield_study import _fail, check_in_process_train  # scripts/ is on sys.path when run as a script
 
 CAPACITY = 20_000
-STUDY = {"lr_scale": 1.0, "batch": 128, "min_rows": 256, "episodes": 0, "steps": 0, "losses": [], "shield_overrides": 0}
+STUDY = {"lr_scale": 1.0, "batch": 128, "min_rows": 256, "episodes": 0, "steps": 0, "losses": deque(maxlen=1000), "shield_overrides": 0}
 _step, _update, _run = Rollout.step, SacLearner.update, Trainer.run
 
 
@@ -114,7 +115,7 @@ def update(self, b):
     opt.step()
     opt.zero_grad(set_to_none=True)  # the SAC step computes its own gradients
     STUDY["steps"] += 1
-    STUDY["losses"] = (STUDY["losses"] + [loss.detach().numpy() * weight.numpy()])[-1000:]
+    STUDY["losses"].append(loss.detach().numpy() * weight.numpy())  # the last 1000 kept
     return stats
 
 
@@ -151,7 +152,7 @@ if __name__ == "__main__":
         main()
     finally:
         buf = STUDY.get("buffer")
-        last = np.mean(STUDY["losses"], axis=0).round(4).tolist() if STUDY["losses"] else None
+        last = np.mean(list(STUDY["losses"]), axis=0).round(4).tolist() if STUDY["losses"] else None
         print(json.dumps({"episodes": STUDY["episodes"], "shield_overrides": STUDY["shield_overrides"],
                           "overridden_rows": None if buf is None else buf.total.tolist(),
                           "supervised_steps": STUDY["steps"], "loss_last_1000": last}))
