@@ -36,7 +36,7 @@ SCENARIOS = ("paper", "random")
 ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
-OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2")
+OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan")
 SHIELD_ROLES = ("all", "leader", "wingmen")  # env.shield_roles: whose commands the geofence shield filters
 BACKWARDS = ("autograd", "fused", "compiled")  # how SacLearner computes gradients (sac.backward)
 # the paper's 10 | masac-ca+'s 16 on it | 10 with goal and zone in the body frame | 16 on that | 12: that and the leader's speed
@@ -100,7 +100,7 @@ class EnvConfig:
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
     # "relative-tgo" (12: "relative" plus, for wingmen, the leader's speed and the t_go gap; deviations 32, 35)
     # | "relative" (10, goal and zone in the body frame) | "paper" (Section 3.3 (1))
-    # | "plus", "relative-plus" (16: masac-ca+ on "paper", on the body-frame layouts)
+    # | "plus", "relative-plus" (16: masac-ca+); "relative-tgo2", "relative-tgo-plan" (14; docs/model.md)
     observation: str = "relative-tgo"
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)

@@ -133,6 +133,9 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     }
     extras["relative-tgo2"] = extras["relative-tgo"] | {"obstacle2_forward, obstacle2_left": "second-nearest zone centre, "
                                                        f"body frame / {REL_SCALE:g} m (the nearest when only one zone is in play)"}
+    extras["relative-tgo-plan"] = extras["relative-tgo"] | {"plan_cos, plan_sin": "cos, sin of the local planner's heading "
+                                                           "minus own (swarmctl.env.planner: around the zones toward the goal, "
+                                                           "for wingmen toward the leader)"}
     extra = extras.get(env.observation, {})
 
     def speed(limits) -> dict:

@@ -26,6 +26,10 @@ REL_SCALE, the nearest zone again when only one is in play (so one zone reads as
 zone", never as a zone at the UAV's position): with several zones the policy sees the next
 one before the nearest switches to it.
 
+"relative-tgo-plan" (not in the paper): "relative-tgo" and two more values for every UAV: the
+cosine and sine of the local planner's heading (swarmctl.env.planner: around the zones toward
+the goal for the leader, toward the leader for a wingman) minus the UAV's own heading.
+
 "relative" (not in the paper; same 10 columns) replaces the goal's and the nearest zone's
 plane coordinates (columns 4-7) by their offsets from the UAV in its body frame
 (forward, left), the goal's divided by GOAL_SCALE = 5 km, the zone centre's by REL_SCALE:
@@ -45,6 +49,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from swarmctl.env.geometry import norm2, time_to_go, wrap_angle
+from swarmctl.env.planner import planned_heading
 from swarmctl.env.scenarios import PARKED
 
 if TYPE_CHECKING:
@@ -65,8 +70,9 @@ WINGMAN_RELATIVE_PLUS = ("slot_forward", "slot_left", "nearest_forward", "neares
 LEADER_TGO = ("zero_10", "zero_11")
 WINGMAN_TGO = ("leader_speed", "tgo_gap")
 SECOND_ZONE = ("obstacle2_forward", "obstacle2_left")  # "relative-tgo2": columns 12, 13 of every UAV
+PLAN = ("plan_cos", "plan_sin")  # "relative-tgo-plan": columns 12, 13 of every UAV
 RELATIVE = ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")  # replace columns 4-7
-BODY_FRAME = ("relative", "relative-plus", "relative-tgo", "relative-tgo2")  # layouts with the goal and zone in the body frame
+BODY_FRAME = ("relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan")  # layouts with the goal and zone in the body frame
 PLUS_LAYOUTS = ("plus", "relative-plus")  # masac-ca+'s 16-value layouts
 
 
@@ -78,8 +84,8 @@ def plus_layout(observation: str) -> str:
 
 def obs_dim(observation: str) -> int:
     """Values per UAV observation: 10 for "paper" and "relative", 12 for "relative-tgo", 14 for
-    "relative-tgo2", 16 for the plus layouts."""
-    return {"relative-tgo": TGO_DIM, "relative-tgo2": TGO2_DIM, "plus": PLUS_DIM, "relative-plus": PLUS_DIM}.get(observation, OBS_DIM)
+    "relative-tgo2" and "relative-tgo-plan", 16 for the plus layouts."""
+    return {"relative-tgo": TGO_DIM, "relative-tgo2": TGO2_DIM, "relative-tgo-plan": TGO2_DIM, "plus": PLUS_DIM, "relative-plus": PLUS_DIM}.get(observation, OBS_DIM)
 
 
 def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -97,6 +103,9 @@ def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     if observation == "relative-tgo2":
         leader, wingman = obs_fields("relative-tgo")
         return leader + SECOND_ZONE, wingman + SECOND_ZONE
+    if observation == "relative-tgo-plan":
+        leader, wingman = obs_fields("relative-tgo")
+        return leader + PLAN, wingman + PLAN
     return LEADER_FIELDS, WINGMAN_FIELDS
 
 
@@ -156,10 +165,12 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out[:, 1:, 9] = out[:, :1, 1]
     if cfg.observation in PLUS_LAYOUTS:
         _observe_plus(env, rows, out, body=cfg.observation == "relative-plus")
-    if cfg.observation in ("relative-tgo", "relative-tgo2"):
+    if cfg.observation in ("relative-tgo", "relative-tgo2", "relative-tgo-plan"):
         _observe_tgo(env, rows, out)
     if cfg.observation == "relative-tgo2":
         _observe_second_zone(env, rows, obst_dist, idx, out)
+    if cfg.observation == "relative-tgo-plan":
+        _observe_plan(env, rows, out)
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
 
@@ -200,6 +211,17 @@ def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: 
     second = np.where(np.isfinite(np.take_along_axis(rim, second[..., None], axis=-1)[..., 0]), second, nearest)
     centre = np.take_along_axis(obst_pos, second[..., None], axis=1)  # (k, N, 2)
     out[..., 12:14] = body_frame(centre - env.pos[rows], env.heading[rows]) / REL_SCALE
+
+
+def _observe_plan(env: "SwarmEnv", rows, out: np.ndarray) -> None:
+    """Fill columns 12, 13 of `out` (k, N, 14) with cos and sin of (planned heading - own heading):
+    the planner's heading around the zones toward the goal (leader) or the leader (wingmen)."""
+    pos = env.pos[rows]
+    target = np.concatenate([env.goal[rows][:, None, :], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
+    plan = planned_heading(pos, target, env.obst_pos[rows], env.obst_radius[rows], plane=(env.cfg.width, env.cfg.height))
+    rel = plan - env.heading[rows]
+    out[..., 12] = np.cos(rel)
+    out[..., 13] = np.sin(rel)
 
 
 def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray, *, body: bool) -> None:
