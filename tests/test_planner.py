@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmctl.env.geometry import segment_distance, wrap_angle
+from swarmctl.env.geometry import wrap_angle
 from swarmctl.env.observations import OBS_BOUND, obs_fields
 from swarmctl.env.planner import PLAN_MARGIN, PLAN_MIN_REACH, PLAN_REACH, planned_heading
 from tests.helpers import make_env, scenario
@@ -14,44 +14,73 @@ PLANE = (10_000.0, 8_000.0)
 
 def test_planner_goes_straight_when_free_and_round_a_zone_in_the_way():
     pos = np.array([[[5000.0, 4000.0], [4700.0, 4000.0]]])
+    heading, speed, turn = np.zeros((1, 2)), np.full((1, 2), 150.0), np.array([0.6, 1.2])
     target = np.array([[[8000.0, 4000.0], [5000.0, 4000.0]]])
     zones, radius = np.array([[[6500.0, 4000.0]]]), np.array([[200.0]])
-    plan = planned_heading(pos, target, zones, radius, plane=PLANE)
+
+    def plan(z, r=radius, h=heading):
+        return planned_heading(pos, h, speed, turn, target, z, r, plane=PLANE)
+
     # the leader's ray (2 km) needs 350 m beside a centre 1.5 km ahead: asin(350 / 1500) = 13.5 deg -> 15 deg
-    np.testing.assert_allclose(plan[0], [np.deg2rad(15.0), 0.0], atol=1e-12)
-    assert np.array_equal(planned_heading(pos, target, zones[:, :0], radius[:, :0], plane=PLANE), np.zeros((1, 2)))
-    # a zone parked far off the plane is never in the way
-    parked = np.array([[[-1e9, -1e9]]])
-    assert np.array_equal(planned_heading(pos, target, parked, radius, plane=PLANE), np.zeros((1, 2)))
+    np.testing.assert_allclose(plan(zones)[0], [np.deg2rad(15.0), 0.0], atol=1e-6)
+    assert np.array_equal(plan(zones[:, :0], radius[:, :0]), np.zeros((1, 2)))
+    assert np.array_equal(plan(np.array([[[-1e9, -1e9]]])), np.zeros((1, 2)))  # a parked zone is never in the way
+    # flying north at 400 m/s with the target due south: the straight ray south is free, but the
+    # left turn round to it (radius 333 m, the short way by wrap_angle's convention) sweeps the
+    # zone at (4600, 4600); the planner turns right instead, 5 deg off the bearing
+    pos[0, 0], target[0, 0], speed[0, 0], turn[0] = [5000.0, 4000.0], [5000.0, 1000.0], 400.0, 1.2
+    got = plan(np.array([[[4600.0, 4600.0]]]), h=np.array([[np.pi / 2, 0.0]]))
+    np.testing.assert_allclose(got[0, 0], np.deg2rad(-85.0), atol=1e-6)
 
 
-def test_planned_rays_are_free_and_closest_to_the_bearing():
+def _flown_gap(pos, heading, speed, turn, plan, reach, zones, radius, samples=100):
+    """Clearance (r,) in m of the path the planner tests (turn at the limit the short way round,
+    then straight), sampled densely: an independent check of its chords."""
+    delta = wrap_angle(plan - heading)
+    t_turn = np.abs(delta) / turn
+    arc = np.linspace(0.0, 1.0, samples)[:, None]
+    h = heading + delta * arc  # (S, r)
+    step_len = speed * t_turn / samples
+    p = pos + np.cumsum(np.stack([step_len * np.cos(h), step_len * np.sin(h)], axis=-1), axis=0)  # (S, r, 2)
+    line = p[-1] + (reach * arc)[..., None] * np.stack([np.cos(plan), np.sin(plan)], axis=-1)
+    path = np.concatenate([pos[None], p, line])  # (2S + 1, r, 2)
+    rel = path[:, :, None, :] - zones[None]
+    return (np.hypot(rel[..., 0], rel[..., 1]) - radius[None]).min(axis=(0, 2))
+
+
+def test_planned_paths_are_free_and_closest_to_the_bearing():
     rng = np.random.default_rng(3)
-    k, n, m = 200, 3, 10
+    k, n, m = 150, 3, 10
     pos = rng.uniform([500, 500], [9500, 7500], (k, n, 2))
     target = rng.uniform([500, 500], [9500, 7500], (k, n, 2))
+    heading, speed = rng.uniform(-np.pi, np.pi, (k, n)), rng.uniform(100, 500, (k, n))
+    turn = np.array([0.6, 1.2, 1.2])
     zones, radius = rng.uniform([0, 0], [10_000, 8_000], (k, m, 2)), rng.uniform(100, 400, (k, m))
-    plan = planned_heading(pos, target, zones, radius, plane=PLANE)
-    bearing = np.arctan2(*(target - pos)[..., ::-1].transpose(2, 0, 1))
-    reach = np.clip(np.hypot(*(target - pos).transpose(2, 0, 1)), PLAN_MIN_REACH, PLAN_REACH)
-
-    def gap(h):
-        end = pos + reach[..., None] * np.stack([np.cos(h), np.sin(h)], axis=-1)
-        c = zones[:, None]
-        return (segment_distance(pos[:, :, None] - c, end[:, :, None] - c) - radius[:, None]).min(-1), end
-
-    g, end = gap(plan)
-    inside = (end >= 0).all(-1) & (end[..., 0] <= PLANE[0]) & (end[..., 1] <= PLANE[1])
-    ok = (g >= PLAN_MARGIN) & inside
-    assert ok.mean() > 0.9  # most UAVs have a free heading; the planned one is free
-    off = np.abs(wrap_angle(plan - bearing))
-    # no free heading closer to the bearing was passed over (checked on a 5-degree grid)
-    for step in range(int(round(np.rad2deg(off.max()) / 5))):
+    plan = planned_heading(pos, heading, speed, turn, target, zones, radius, plane=PLANE)
+    flat = lambda x: x.reshape(k * n, *x.shape[2:])  # noqa: E731
+    p, h, v, w = flat(pos), flat(heading), flat(speed), np.broadcast_to(turn, (k, n)).reshape(-1)
+    z, r = np.repeat(zones, n, axis=0), np.repeat(radius, n, axis=0)
+    bearing = np.arctan2(*flat(target - pos)[:, ::-1].T)
+    reach = np.clip(np.hypot(*flat(target - pos).T), PLAN_MIN_REACH, PLAN_REACH)
+    tol = 0.14 * v / w + 15.0  # a 60-degree chord lies within 0.134 v / omega of its arc; sampling
+    got = _flown_gap(p, h, v, w, flat(plan), reach, z, r)
+    off = np.abs(wrap_angle(flat(plan) - bearing))
+    ok = got >= PLAN_MARGIN - tol
+    assert ok.mean() > 0.85 and (off > 1e-3).mean() > 0.2  # most UAVs plan a free path, many round a zone
+    for step in range(int(round(np.rad2deg(off.max()) / 5))):  # no clearly free heading nearer the bearing was passed over
         for sign in (1.0, -1.0):
-            h = bearing + sign * np.deg2rad(5.0 * step)
-            gh, eh = gap(h)
-            free = (gh >= PLAN_MARGIN) & (eh >= 0).all(-1) & (eh[..., 0] <= PLANE[0]) & (eh[..., 1] <= PLANE[1])
-            assert not (free & ok & (np.deg2rad(5.0 * step) < off - 1e-9)).any()
+            cand = bearing + sign * np.deg2rad(5.0 * step)
+            nearer = np.deg2rad(5.0 * step) < off - 1e-3  # float32 bearings
+            clear = _flown_gap(p, h, v, w, cand, reach, z, r) >= PLAN_MARGIN + tol
+            assert not (nearer & ok & clear & _ends_inside(p, h, v, w, cand, reach)).any()
+
+
+def _ends_inside(pos, heading, speed, turn, plan, reach):
+    delta = wrap_angle(plan - heading)
+    rho = speed / turn * np.sign(np.where(delta >= 0, 1.0, -1.0))
+    cx, cy = pos[:, 0] - rho * np.sin(heading), pos[:, 1] + rho * np.cos(heading)
+    ex, ey = cx + rho * np.sin(heading + delta) + reach * np.cos(plan), cy - rho * np.cos(heading + delta) + reach * np.sin(plan)
+    return (ex >= 10.0) & (ex <= PLANE[0] - 10.0) & (ey >= 10.0) & (ey <= PLANE[1] - 10.0)
 
 
 def test_plan_observation_columns():

@@ -218,8 +218,10 @@ def _observe_plan(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     the planner's heading around the zones toward the goal (leader) or the leader (wingmen)."""
     pos = env.pos[rows]
     target = np.concatenate([env.goal[rows][:, None, :], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
-    plan = planned_heading(pos, target, env.obst_pos[rows], env.obst_radius[rows], plane=(env.cfg.width, env.cfg.height))
-    rel = plan - env.heading[rows]
+    heading = env.heading[rows]
+    plan = planned_heading(pos, heading, env.speed[rows], env.turn_max, target, env.obst_pos[rows], env.obst_radius[rows],
+                           plane=(env.cfg.width, env.cfg.height))
+    rel = plan - heading
     out[..., 12] = np.cos(rel)
     out[..., 13] = np.sin(rel)
 

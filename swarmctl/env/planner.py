@@ -2,59 +2,97 @@
 
 The paper's observation shows one zone, the nearest; among ten zones a policy that sees one
 at a time must plan a route it cannot see. This planner does that part for it, and the
-actor only has to learn to follow (docs/model.md deviation 38, docs/learning.md session 30):
-each UAV's target is the goal for the leader and the leader for a wingman (so the wingmen
+actor only has to learn to follow (docs/model.md deviation 38, docs/learning.md session 30).
+Each UAV's target is the goal for the leader and the leader for a wingman (so the wingmen
 learn nothing of their formation slots, as in MASAC-CA). From the bearing b to the target
-the planner tries the headings b, b + 5 deg, b - 5 deg, b + 10 deg, ... round to b + 180
-deg and keeps the first whose straight ray of length reach = clip(distance to target,
-PLAN_MIN_REACH, PLAN_REACH) keeps PLAN_MARGIN clear of every zone rim (zones at their
-present positions) and ends inside the plane; with none such, the clearest. A greedy
-vector-field-histogram step, decentralised (a UAV uses its own position, its target and
-the zone map), batched over environments, UAVs, headings and zones with no Python loop.
+the planner tries the headings b, b + 5 deg, b - 5 deg, b + 10 deg, ... round to b + 180 deg
+and keeps the first it can fly clear of the zones: a turn the short way round at the UAV's
+turn-rate limit and present speed (an arc of radius v / omega_max, tested as ARC_CHORDS
+chords), then a straight ray of length clip(distance to target, PLAN_MIN_REACH, PLAN_REACH),
+all of it PLAN_MARGIN clear of every zone rim (zones where they are now), ending inside the
+plane; with none such, the one that stays clearest (in squared distance). A greedy vector-field-histogram step that knows the
+UAV's turn, decentralised (own state, target, zone map), batched over environments, UAVs,
+headings and zones with no Python loop (only over the ARC_CHORDS + 1 segments).
 
-    heading = planned_heading(pos, target, zones, radius, plane=(W, H))   # (k, N) rad
+    heading = planned_heading(pos, heading, speed, turn_rate, target, zones, radius, plane=(W, H))  # (k, N) rad
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from swarmctl.env.geometry import norm2
+from swarmctl.env.geometry import norm2, wrap_angle
 
 PLAN_STEP = np.deg2rad(5.0)  # rad between candidate headings
 PLAN_REACH = 2000.0  # m: longest ray tested
 PLAN_MIN_REACH = 500.0  # m: shortest ray tested (a target close by still sees the zone behind it)
-PLAN_MARGIN = 150.0  # m a free ray keeps from every zone rim
+PLAN_MARGIN = 150.0  # m the flown turn and ray keep from every zone rim
+ARC_CHORDS = 3  # the turn is tested as this many chords (at most 60 deg each: within 0.14 v / omega of the arc)
 OFFSETS = np.array([0.0] + [s * i * PLAN_STEP for i in range(1, 36) for s in (1.0, -1.0)] + [np.pi])  # (73,) rad, by |offset|
 
 
-def planned_heading(pos: np.ndarray, target: np.ndarray, zones: np.ndarray, radius: np.ndarray, *,
-                    plane: tuple[float, float]) -> np.ndarray:
+def _slack(a: np.ndarray, b: np.ndarray, zones: np.ndarray, reach2: np.ndarray) -> np.ndarray:
+    """min over zones of (squared closest approach - reach2) in m^2, (r, C), of the segments
+    a -> b (r, C, 2) to the centres zones (r, M, 2); reach2 (r, M) = (radius + PLAN_MARGIN)^2.
+    >= 0: the segment keeps PLAN_MARGIN clear of every rim."""
+    seg = b - a
+    length = norm2(seg)  # (r, C)
+    u = seg / np.maximum(length, 1e-6)[..., None]
+    rx = zones[:, None, :, 0] - a[..., None, 0]  # (r, C, M)
+    ry = zones[:, None, :, 1] - a[..., None, 1]
+    along = u[..., None, 0] * rx + u[..., None, 1] * ry
+    t = np.clip(along, 0.0, length[..., None])  # the closest point of each segment to each centre
+    return (rx * rx + ry * ry - t * (2.0 * along - t) - reach2[:, None, :]).min(axis=-1)
+
+
+def _scan(pos, heading, speed, turn_rate, target, zones, reach2, offsets, plane):
+    """(free (r, C) bool, slack (r, C) m^2, candidate headings (r, C) rad) of r UAVs (rows of
+    pos, target (r, 2); heading, speed, turn_rate (r,); zones (r, M, 2); reach2 (r, M)) for the
+    headings bearing + offsets (C,)."""
+    to_target = target - pos
+    cand = np.arctan2(to_target[:, 1], to_target[:, 0])[:, None] + offsets  # (r, C)
+    turn = wrap_angle(cand - heading[:, None])  # the short way round
+    rho = (speed / turn_rate)[:, None] * np.where(turn >= 0.0, 1.0, -1.0)  # signed turn radius (r, C), m
+    centre_x = pos[:, 0:1] - rho * np.sin(heading)[:, None]  # the turn's centre
+    centre_y = pos[:, 1:2] + rho * np.cos(heading)[:, None]
+    points = [np.broadcast_to(pos[:, None, :], cand.shape + (2,))]
+    for j in range(1, ARC_CHORDS + 1):
+        phi = heading[:, None] + turn * (j / ARC_CHORDS)
+        points.append(np.stack([centre_x + rho * np.sin(phi), centre_y - rho * np.cos(phi)], axis=-1))
+    reach = np.clip(norm2(to_target), PLAN_MIN_REACH, PLAN_REACH)[:, None, None]
+    points.append(points[-1] + reach * np.stack([np.cos(cand), np.sin(cand)], axis=-1))
+    end = points[-1]
+    inside = (end[..., 0] >= 0.0) & (end[..., 0] <= plane[0]) & (end[..., 1] >= 0.0) & (end[..., 1] <= plane[1])
+    if zones.shape[1] == 0:
+        slack = np.full(cand.shape, np.inf, dtype=cand.dtype)
+    else:
+        slack = np.min([_slack(a, b, zones, reach2) for a, b in zip(points[:-1], points[1:])], axis=0)
+    return inside & (slack >= 0.0), np.where(inside, slack, -np.inf), cand
+
+
+def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, turn_rate: np.ndarray, target: np.ndarray,
+                    zones: np.ndarray, radius: np.ndarray, *, plane: tuple[float, float]) -> np.ndarray:
     """The planned heading (k, N) in rad (counter-clockwise from +x, not wrapped) of N UAVs in
     k environments.
 
-    pos, target (k, N, 2) m; zones (k, M, 2) zone centres in m (parked zones far off the plane
-    are never in the way); radius (k, M) m; plane (width, height) m.
+    pos, target (k, N, 2) m; heading (k, N) rad; speed (k, N) m/s; turn_rate (N,) or (k, N) the
+    turn-rate limits in rad/s; zones (k, M, 2) zone centres in m (zones parked far off the plane
+    are never in the way); radius (k, M) m; plane (width, height) m. Computed in float32; the
+    bearing itself is tested first and the other headings only for the UAVs it does not clear.
     """
-    to_target = target - pos
-    dist = norm2(to_target)  # (k, N)
-    heading = np.arctan2(to_target[..., 1], to_target[..., 0])[..., None] + OFFSETS  # (k, N, C)
-    reach = np.clip(dist, PLAN_MIN_REACH, PLAN_REACH)[..., None]  # (k, N, 1)
-    ux, uy = np.cos(heading), np.sin(heading)
-    width, height = plane
-    ex, ey = pos[..., 0:1] + reach * ux, pos[..., 1:2] + reach * uy  # (k, N, C) the rays' ends
-    inside = (ex >= 0.0) & (ex <= width) & (ey >= 0.0) & (ey <= height)
-    if zones.shape[1] == 0:
-        return heading[..., 0]
-    rel = zones[:, None, :, :] - pos[:, :, None, :]  # (k, N, M, 2) zone centres from each UAV
-    d2 = rel[..., 0] ** 2 + rel[..., 1] ** 2  # (k, N, M)
-    along = ux[..., None] * rel[:, :, None, :, 0] + uy[..., None] * rel[:, :, None, :, 1]  # (k, N, C, M) m
-    t = np.clip(along, 0.0, reach[..., None])  # the closest point of the ray to each centre, m from the UAV
-    near2 = d2[:, :, None, :] - t * (2.0 * along - t)  # squared closest approach, m^2
-    free = inside & (near2 >= ((radius + PLAN_MARGIN) ** 2)[:, None, None, :]).all(axis=-1)  # (k, N, C)
-    pick = np.argmax(free, axis=-1)  # the free heading closest to the bearing (0 where none is free)
-    stuck = ~free.any(axis=-1)
-    if stuck.any():  # no free heading: the clearest one that ends inside the plane
-        gap = (np.sqrt(np.maximum(near2[stuck], 0.0)) - radius[np.nonzero(stuck)[0]][:, None, :]).min(axis=-1)
-        pick[stuck] = np.argmax(np.where(inside[stuck], gap, -np.inf), axis=-1)
-    return np.take_along_axis(heading, pick[..., None], axis=-1)[..., 0]
+    k, n = heading.shape
+    f = np.float32
+    turn_rate = np.broadcast_to(turn_rate, (k, n))
+    pos, heading, speed, turn_rate, target = (np.asarray(x, dtype=f).reshape(k * n, *np.shape(x)[2:])
+                                              for x in (pos, heading, speed, turn_rate, target))  # one row per UAV
+    rows = (pos, heading, speed, turn_rate, target)
+    zones_r = np.repeat(np.asarray(zones, dtype=f), n, axis=0)  # (k N, M, 2)
+    reach2 = np.repeat(((radius + PLAN_MARGIN) ** 2).astype(f), n, axis=0)
+    free, _, cand = _scan(*rows, zones_r, reach2, OFFSETS[:1].astype(f), plane)
+    plan = cand[:, 0].astype(np.float64)
+    blocked = np.flatnonzero(~free[:, 0])
+    if blocked.size:
+        free, slack, cand = _scan(*(x[blocked] for x in rows), zones_r[blocked], reach2[blocked], OFFSETS.astype(f), plane)
+        pick = np.where(free.any(axis=-1), np.argmax(free, axis=-1), np.argmax(slack, axis=-1))
+        plan[blocked] = cand[np.arange(blocked.size), pick]
+    return plan.reshape(k, n)
