@@ -70,7 +70,8 @@ for seed in $SEEDS; do
          "masac masac $seed $BASELINE_SET $AG $F1" "masac-defaults-floor1 masac $seed $AG $F1" "maddpg maddpg $seed $BASELINE_SET $F1"
          "maddpg-defaults-floor1 maddpg $seed $F1"
          "masac-ca+-floor1 masac-ca+ $seed --wingmen 2 $AG $F1" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG $F1"
-         "masac-ca-shield masac-ca $seed --config configs/shield.toml")  # the geofence shield (not in the paper), session 25
+         "masac-ca-shield masac-ca $seed --config configs/shield.toml"  # the geofence shield (not in the paper), session 25
+         "masac-ca-plan masac-ca $seed --config configs/planner.toml")  # a planner's heading in the observation (not in the paper), session 30
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

@@ -38,6 +38,8 @@ def test_paper_values_in_si_units():
     assert mixed.env == dataclasses.replace(cfg.env, obstacles_max=5) and mixed.env.zone_slots == 5 and mixed.sac == cfg.sac
     shield = load_config(ROOT / "configs" / "shield.toml")
     assert shield.env == dataclasses.replace(cfg.env, obstacles_max=10, shield_horizon=2.0) and shield.sac == cfg.sac
+    planner = load_config(ROOT / "configs" / "planner.toml")
+    assert planner.env == dataclasses.replace(cfg.env, obstacles_max=10, observation="relative-tgo-plan") and planner.sac == cfg.sac
     fast = load_config(ROOT / "configs" / "fast.toml")
     assert fast.sac == dataclasses.replace(cfg.sac, backward="compiled", bf16=True) and fast.env == cfg.env
 
