@@ -31,9 +31,9 @@ ARC_CHORDS = 3  # the turn is tested as this many chords (at most 60 deg each: w
 OFFSETS = np.array([0.0] + [s * i * PLAN_STEP for i in range(1, 36) for s in (1.0, -1.0)] + [np.pi])  # (73,) rad, by |offset|
 
 
-def _slack(a: np.ndarray, b: np.ndarray, zones: np.ndarray, reach2: np.ndarray) -> np.ndarray:
-    """min over zones of (squared closest approach - reach2) in m^2, (r, C), of the segments
-    a -> b (r, C, 2) to the centres zones (r, M, 2); reach2 (r, M) = (radius + PLAN_MARGIN)^2.
+def _slack(a: np.ndarray, b: np.ndarray, zones: np.ndarray, keep2: np.ndarray) -> np.ndarray:
+    """min over zones of (squared closest approach - keep2) in m^2, (r, C), of the segments
+    a -> b (r, C, 2) to the centres zones (r, M, 2); keep2 (r, M) = (radius + PLAN_MARGIN)^2.
     >= 0: the segment keeps PLAN_MARGIN clear of every rim."""
     seg = b - a
     length = norm2(seg)  # (r, C)
@@ -42,12 +42,12 @@ def _slack(a: np.ndarray, b: np.ndarray, zones: np.ndarray, reach2: np.ndarray) 
     ry = zones[:, None, :, 1] - a[..., None, 1]
     along = u[..., None, 0] * rx + u[..., None, 1] * ry
     t = np.clip(along, 0.0, length[..., None])  # the closest point of each segment to each centre
-    return (rx * rx + ry * ry - t * (2.0 * along - t) - reach2[:, None, :]).min(axis=-1)
+    return (rx * rx + ry * ry - t * (2.0 * along - t) - keep2[:, None, :]).min(axis=-1)
 
 
-def _scan(pos, heading, speed, turn_rate, target, zones, reach2, offsets, plane):
+def _scan(pos, heading, speed, turn_rate, target, zones, keep2, offsets, plane):
     """(free (r, C) bool, slack (r, C) m^2, candidate headings (r, C) rad) of r UAVs (rows of
-    pos, target (r, 2); heading, speed, turn_rate (r,); zones (r, M, 2); reach2 (r, M)) for the
+    pos, target (r, 2); heading, speed, turn_rate (r,); zones (r, M, 2); keep2 (r, M)) for the
     headings bearing + offsets (C,)."""
     to_target = target - pos
     cand = np.arctan2(to_target[:, 1], to_target[:, 0])[:, None] + offsets  # (r, C)
@@ -66,7 +66,7 @@ def _scan(pos, heading, speed, turn_rate, target, zones, reach2, offsets, plane)
     if zones.shape[1] == 0:
         slack = np.full(cand.shape, np.inf, dtype=cand.dtype)
     else:
-        slack = np.min([_slack(a, b, zones, reach2) for a, b in zip(points[:-1], points[1:])], axis=0)
+        slack = np.min([_slack(a, b, zones, keep2) for a, b in zip(points[:-1], points[1:])], axis=0)
     return inside & (slack >= 0.0), np.where(inside, slack, -np.inf), cand
 
 
@@ -87,12 +87,12 @@ def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, tur
                                               for x in (pos, heading, speed, turn_rate, target))  # one row per UAV
     rows = (pos, heading, speed, turn_rate, target)
     zones_r = np.repeat(np.asarray(zones, dtype=f), n, axis=0)  # (k N, M, 2)
-    reach2 = np.repeat(((radius + PLAN_MARGIN) ** 2).astype(f), n, axis=0)
-    free, _, cand = _scan(*rows, zones_r, reach2, OFFSETS[:1].astype(f), plane)
+    keep2 = np.repeat(((radius + PLAN_MARGIN) ** 2).astype(f), n, axis=0)
+    free, _, cand = _scan(*rows, zones_r, keep2, OFFSETS[:1].astype(f), plane)
     plan = cand[:, 0].astype(np.float64)
     blocked = np.flatnonzero(~free[:, 0])
     if blocked.size:
-        free, slack, cand = _scan(*(x[blocked] for x in rows), zones_r[blocked], reach2[blocked], OFFSETS.astype(f), plane)
+        free, slack, cand = _scan(*(x[blocked] for x in rows), zones_r[blocked], keep2[blocked], OFFSETS.astype(f), plane)
         pick = np.where(free.any(axis=-1), np.argmax(free, axis=-1), np.argmax(slack, axis=-1))
         plan[blocked] = cand[np.arange(blocked.size), pick]
     return plan.reshape(k, n)
