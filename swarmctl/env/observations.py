@@ -74,6 +74,7 @@ PLAN = ("plan_cos", "plan_sin")  # "relative-tgo-plan": columns 12, 13 of every 
 RELATIVE = ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")  # replace columns 4-7
 BODY_FRAME = ("relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan")  # layouts with the goal and zone in the body frame
 PLUS_LAYOUTS = ("plus", "relative-plus")  # masac-ca+'s 16-value layouts
+TGO_LAYOUTS = ("relative-tgo", "relative-tgo2", "relative-tgo-plan")  # layouts with the wingman's t_go columns 10, 11
 
 
 def plus_layout(observation: str) -> str:
@@ -165,7 +166,7 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     out[:, 1:, 9] = out[:, :1, 1]
     if cfg.observation in PLUS_LAYOUTS:
         _observe_plus(env, rows, out, body=cfg.observation == "relative-plus")
-    if cfg.observation in ("relative-tgo", "relative-tgo2", "relative-tgo-plan"):
+    if cfg.observation in TGO_LAYOUTS:
         _observe_tgo(env, rows, out)
     if cfg.observation == "relative-tgo2":
         _observe_second_zone(env, rows, obst_dist, idx, out)

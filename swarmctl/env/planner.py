@@ -28,7 +28,7 @@ PLAN_REACH = 2000.0  # m: longest ray tested
 PLAN_MIN_REACH = 500.0  # m: shortest ray tested (a target close by still sees the zone behind it)
 PLAN_MARGIN = 150.0  # m the flown turn and ray keep from every zone rim
 ARC_CHORDS = 3  # the turn is tested as this many chords (at most 60 deg each: within 0.14 v / omega of the arc)
-OFFSETS = np.array([0.0] + [s * i * PLAN_STEP for i in range(1, 36) for s in (1.0, -1.0)] + [np.pi])  # (73,) rad, by |offset|
+OFFSETS = np.array([0.0] + [s * i * PLAN_STEP for i in range(1, 36) for s in (1.0, -1.0)] + [np.pi], dtype=np.float32)  # (73,) rad, by |offset|
 
 
 def _slack(a: np.ndarray, b: np.ndarray, zones: np.ndarray, keep2: np.ndarray) -> np.ndarray:
@@ -88,11 +88,11 @@ def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, tur
     rows = (pos, heading, speed, turn_rate, target)
     zones_r = np.repeat(np.asarray(zones, dtype=f), n, axis=0)  # (k N, M, 2)
     keep2 = np.repeat(((radius + PLAN_MARGIN) ** 2).astype(f), n, axis=0)
-    free, _, cand = _scan(*rows, zones_r, keep2, OFFSETS[:1].astype(f), plane)
+    free, _, cand = _scan(*rows, zones_r, keep2, OFFSETS[:1], plane)
     plan = cand[:, 0].astype(np.float64)
     blocked = np.flatnonzero(~free[:, 0])
     if blocked.size:
-        free, slack, cand = _scan(*(x[blocked] for x in rows), zones_r[blocked], keep2[blocked], OFFSETS.astype(f), plane)
+        free, slack, cand = _scan(*(x[blocked] for x in rows), zones_r[blocked], keep2[blocked], OFFSETS, plane)
         pick = np.where(free.any(axis=-1), np.argmax(free, axis=-1), np.argmax(slack, axis=-1))
         plan[blocked] = cand[np.arange(blocked.size), pick]
     return plan.reshape(k, n)
