@@ -37,10 +37,10 @@ ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
 OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan")
+PLAN_TARGETS = ("leader", "goal")  # env.plan_target: what a wingman's planner steers toward ("relative-tgo-plan")
 SHIELD_ROLES = ("all", "leader", "wingmen")  # env.shield_roles: whose commands the geofence shield filters
 BACKWARDS = ("autograd", "fused", "compiled")  # how SacLearner computes gradients (sac.backward)
-# the paper's 10 | masac-ca+'s 16 on it | 10 with goal and zone in the body frame | 16 on that | 12: that and the leader's speed
-# and t_go gap | 14: that and the second-nearest zone
+# observation widths per layout: swarmctl.env.observations.obs_dim (10 for the paper's, 12-16 for the others)
 
 
 def _check(ok: bool, key: str, message: str) -> None:
@@ -98,10 +98,8 @@ class EnvConfig:
     arrival_window: float = 10.0  # T_max (s): wingmen must arrive within this time of the leader
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
-    # "relative-tgo" (12: "relative" plus, for wingmen, the leader's speed and the t_go gap; deviations 32, 35)
-    # | "relative" (10, goal and zone in the body frame) | "paper" (Section 3.3 (1))
-    # | "plus", "relative-plus" (16: masac-ca+); "relative-tgo2", "relative-tgo-plan" (14; docs/model.md)
-    observation: str = "relative-tgo"
+    observation: str = "relative-tgo"  # one of OBSERVATIONS (widths and columns: swarmctl/env/observations.py, docs/model.md)
+    plan_target: str = "leader"  # "relative-tgo-plan": wingmen plan toward the "leader" (session 30) or the "goal" (session 31)
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)
@@ -135,6 +133,7 @@ class EnvConfig:
         _check(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}, got {self.scenario!r}")
         _check(self.reward in REWARDS, "reward", f"must be one of {REWARDS}, got {self.reward!r}")
         _check(self.observation in OBSERVATIONS, "observation", f"must be one of {OBSERVATIONS}, got {self.observation!r}")
+        _check(self.plan_target in PLAN_TARGETS, "plan_target", f"must be one of {PLAN_TARGETS}, got {self.plan_target!r}")
         _check(
             0 <= self.goal_perturb_start <= self.goal_perturb_end,
             "goal_perturb_start",

@@ -135,7 +135,7 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
                                                        f"body frame / {REL_SCALE:g} m (the nearest when only one zone is in play)"}
     extras["relative-tgo-plan"] = extras["relative-tgo"] | {"plan_cos, plan_sin": "cos, sin of the local planner's heading "
                                                            "minus own (swarmctl.env.planner: around the zones toward the goal, "
-                                                           "for wingmen toward the leader)"}
+                                                           f"for wingmen toward the {env.plan_target})"}
     extra = extras.get(env.observation, {})
 
     def speed(limits) -> dict:

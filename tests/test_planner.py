@@ -89,6 +89,11 @@ def test_plan_observation_columns():
     assert obs.shape == (1, 2, 14) and obs_fields("relative-tgo-plan")[1][-2:] == ("plan_cos", "plan_sin")
     np.testing.assert_allclose(obs[0, :, 12:14], [[np.cos(np.deg2rad(15)), np.sin(np.deg2rad(15))], [1.0, 0.0]], atol=1e-6)
     np.testing.assert_array_equal(obs[..., :12], make_env(observation="relative-tgo").reset(scenario=scenario()))
+    # env.plan_target = "goal": the wingman (4700, 4000) plans toward the goal as the leader does, its
+    # 2 km ray 1.8 km from the zone's centre: asin(350 / 1800) = 11.2 deg -> 15 deg, the leader's column unchanged
+    goal_obs = make_env(observation="relative-tgo-plan", plan_target="goal").reset(scenario=scenario())
+    np.testing.assert_allclose(goal_obs[0, :, 12:14], [[np.cos(np.deg2rad(15)), np.sin(np.deg2rad(15))]] * 2, atol=1e-6)
+    np.testing.assert_array_equal(goal_obs[0, 0], obs[0, 0])
     env = make_env(n_envs=16, wingmen=3, observation="relative-tgo-plan", obstacles=1, obstacles_max=10, scenario="random")
     env.reset()
     rng = np.random.default_rng(0)

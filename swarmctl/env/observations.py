@@ -216,9 +216,14 @@ def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: 
 
 def _observe_plan(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     """Fill columns 12, 13 of `out` (k, N, 14) with cos and sin of (planned heading - own heading):
-    the planner's heading around the zones toward the goal (leader) or the leader (wingmen)."""
+    the planner's heading around the zones toward the goal (the leader; wingmen too with
+    env.plan_target = "goal") or toward the leader (wingmen, env.plan_target = "leader")."""
     pos = env.pos[rows]
-    target = np.concatenate([env.goal[rows][:, None, :], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
+    goal = np.broadcast_to(env.goal[rows][:, None, :], pos.shape)
+    if env.cfg.plan_target == "goal":
+        target = goal
+    else:
+        target = np.concatenate([goal[:, :1], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
     heading = env.heading[rows]
     plan = planned_heading(pos, heading, env.speed[rows], env.turn_max, target, env.obst_pos[rows], env.obst_radius[rows],
                            plane=(env.cfg.width, env.cfg.height))
