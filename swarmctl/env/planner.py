@@ -3,7 +3,8 @@
 The paper's observation shows one zone, the nearest; among ten zones a policy that sees one
 at a time must plan a route it cannot see. This planner does that part for it, and the
 actor only has to learn to follow (docs/model.md deviation 38, docs/learning.md session 30).
-Each UAV's target is the goal for the leader and the leader for a wingman (so the wingmen
+Each UAV's target (chosen by the caller, swarmctl.env.observations) is the goal for the
+leader and, by env.plan_target, the goal or the leader for a wingman (either way the wingmen
 learn nothing of their formation slots, as in MASAC-CA). From the bearing b to the target
 the planner tries the headings b, b + 5 deg, b - 5 deg, b + 10 deg, ... round to b + 180 deg
 and keeps the first it can fly clear of the zones: a turn the short way round at the UAV's
