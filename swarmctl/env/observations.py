@@ -219,11 +219,9 @@ def _observe_plan(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     the planner's heading around the zones toward the goal (the leader; wingmen too with
     env.plan_target = "goal") or toward the leader (wingmen, env.plan_target = "leader")."""
     pos = env.pos[rows]
-    goal = np.broadcast_to(env.goal[rows][:, None, :], pos.shape)
-    if env.cfg.plan_target == "goal":
-        target = goal
-    else:
-        target = np.concatenate([goal[:, :1], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
+    target = np.broadcast_to(env.goal[rows][:, None, :], pos.shape)  # (k, N, 2): the goal for every UAV
+    if env.cfg.plan_target == "leader":
+        target = np.concatenate([target[:, :1], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
     heading = env.heading[rows]
     plan = planned_heading(pos, heading, env.speed[rows], env.turn_max, target, env.obst_pos[rows], env.obst_radius[rows],
                            plane=(env.cfg.width, env.cfg.height))
