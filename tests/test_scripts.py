@@ -11,11 +11,15 @@ import h5py
 import numpy as np
 import pytest
 
+from typer.testing import CliRunner
+
+from swarmctl.cli import app
 from tests.helpers import make_env, scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 
+from failure_study import KINDS  # noqa: E402
 from formation_bound import Planner, plan  # noqa: E402
 from heuristic_wingman import heuristic_wingmen  # noqa: E402
 
@@ -123,6 +127,23 @@ def test_evaluate_checkpoint_script_accounts_for_every_failed_wingman():
     assert f["of"] == 3 * (o["success"] + o["wingmen_late"])
     failed = f["early"] + f["late"] + f["missed"] + f["lost"]
     assert o["wingmen_late"] <= failed <= 3 * o["wingmen_late"]
+
+
+def test_failure_study_sorts_the_failed_episodes_of_swarmctl_evals_episodes():
+    out = script_on_reference("failure_study.py", "--wingmen", "3", "--obstacles", "10", "--perturb-goal", "--episodes", "60", "--seed", "8")
+    r = json.loads(out.splitlines()[-1])
+    res = CliRunner().invoke(app, ["eval", "--run", str(ROOT / "runs" / "reference" / "masac-ca"), "--wingmen", "3", "--obstacles", "10",
+                                   "--perturb-goal", "--episodes", "60", "--seed", "8", "--shield", "0", "--no-save", "--json"])
+    cell = json.loads(res.stdout.strip().splitlines()[-1])[0]
+    assert r["success"] == cell["msr"] and r["leader_zone"] == cell["fail_leader_collision"] and r["timeout"] == cell["fail_timeout"]
+    kinds = [r[k] for k in KINDS]
+    # every episode the wingmen failed has at least one kind, and a kind counts an episode once
+    assert cell["fail_wingmen"] <= sum(kinds) and max(kinds) <= cell["fail_wingmen"]
+    assert cell["fail_wingmen"] > 0  # the default policy loses wingmen among ten zones
+    for kind, n in zip(KINDS, kinds):
+        per = r["per_wingman"][kind]
+        assert len(per) == 3 and n <= sum(per) <= 3 * n
+    assert len(r["early_by_s"]) == sum(r["per_wingman"]["wingman_early"]) and all(x >= 10.0 - 1e-6 for x in r["early_by_s"])
 
 
 def test_results_best_seed_picks_on_the_validation_evaluation():

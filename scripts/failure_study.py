@@ -1,0 +1,94 @@
+"""What ends the failed episodes of an evaluation, wingman by wingman (docs/learning.md, session 32).
+
+    python scripts/failure_study.py RUN [RUN ...] [--wingmen 3] [--obstacles 10] [--perturb-goal]
+                                    [--episodes 100] [--seed 2026] [--shield 0]
+
+Flies each run's policy (deterministic, the averaged actor) on the same episodes as
+`swarmctl eval --run RUN --wingmen K --obstacles M [--perturb-goal] --seed S --shield H`
+(`swarmctl.sweep.cell_env`, `swarmctl.evaluation.chunk_plan`) and prints one JSON line per
+run: the success rate and the failed episodes by kind, `leader_zone`, `leader_out`,
+`timeout`, and for episodes the wingmen failed, how many have a wingman in a zone
+(`wingman_zone`), off the plane (`wingman_out`), still flying when the episode ended
+(`wingman_not_arrived`), arrived the arrival window or more before the leader
+(`wingman_early`) or after it (`wingman_late`); an episode counts once per kind it has.
+`per_wingman` gives the same five counts for each wingman slot (lists of K), `early_by_s`
+the sorted leads of the early arrivals in s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+import swarmctl.env.metrics as M
+from swarmctl.env import SwarmEnv
+from swarmctl.evaluation import chunk_plan
+from swarmctl.policy import load_policy
+from swarmctl.sweep import cell_env
+from swarmctl.training import torch_threads
+
+KINDS = ("wingman_zone", "wingman_out", "wingman_not_arrived", "wingman_early", "wingman_late")
+
+
+def _wingman_kinds(env: SwarmEnv) -> np.ndarray:
+    """(n, K, 5) bool: what each wingman of a finished batch did, in KINDS order."""
+    pos, cfg = env.pos[:, 1:], env.cfg
+    outside = (pos[..., 0] < 0) | (pos[..., 0] > cfg.width) | (pos[..., 1] < 0) | (pos[..., 1] > cfg.height)
+    lost = ~env.alive[:, 1:]
+    arrived = env.arrived[:, 1:] & ~lost
+    lead = env.arrive_step[:, :1] - env.arrive_step[:, 1:]  # (n, K) steps, > 0: the wingman first
+    both = arrived & env.arrived[:, :1]
+    return np.stack([lost & ~outside, lost & outside, ~lost & ~arrived,
+                     both & (lead >= env.window_steps), both & (-lead >= env.window_steps)], axis=-1)
+
+
+def study(run: Path, *, wingmen: int, obstacles: int, perturb_goal: bool, episodes: int, seed: int, shield: float) -> dict:
+    """The failure counts of one run's policy (see the module docstring)."""
+    pol = load_policy(run)
+    cfg = cell_env(pol, wingmen, obstacles, dt=0.1, scenario=None, perturb_goal=perturb_goal, shield=shield)
+    act = pol.actor_fn()
+    outcomes, kinds, leads = [], [], []
+    for n, chunk_seed in chunk_plan(episodes, seed):
+        env = SwarmEnv(cfg, pol.cfg.reward, n_envs=n, seed=chunk_seed, auto_reset=False)
+        obs, outcome = env.reset(), np.full(n, -1)
+        while not env.done.all():
+            res = env.step(act(obs))
+            obs = res.next_obs
+            if res.episodes is not None:
+                outcome[res.episodes.env] = res.episodes.outcome
+        w = _wingman_kinds(env) & (outcome == M.WINGMEN_LATE)[:, None, None]  # only episodes the wingmen failed
+        outcomes.append(outcome)
+        kinds.append(w)
+        leads.append(((env.arrive_step[:, :1] - env.arrive_step[:, 1:]) * cfg.dt)[w[..., 3]])
+    outcome, w = np.concatenate(outcomes), np.concatenate(kinds)
+    out = {"run": str(run), "wingmen": wingmen, "obstacles": obstacles, "perturb_goal": perturb_goal, "episodes": episodes,
+           "seed": seed, "shield": shield, "success": float((outcome == M.SUCCESS).mean()),
+           "leader_zone": int((outcome == M.LEADER_COLLISION).sum()), "leader_out": int((outcome == M.LEADER_OUT).sum()),
+           "timeout": int((outcome == M.TIMEOUT).sum())}
+    out.update({kind: int(w[..., i].any(axis=1).sum()) for i, kind in enumerate(KINDS)})
+    out["per_wingman"] = {kind: w[..., i].sum(axis=0).tolist() for i, kind in enumerate(KINDS)}
+    out["early_by_s"] = sorted(round(float(x), 1) for x in np.concatenate(leads))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--wingmen", type=int, default=3)
+    ap.add_argument("--obstacles", type=int, default=10)
+    ap.add_argument("--perturb-goal", action="store_true")
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--shield", type=float, default=0.0, help="geofence shield look-ahead in s (0: off)")
+    a = ap.parse_args()
+    torch_threads()
+    for run in a.runs:
+        print(json.dumps(study(run, wingmen=a.wingmen, obstacles=a.obstacles, perturb_goal=a.perturb_goal,
+                               episodes=a.episodes, seed=a.seed, shield=a.shield)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
