@@ -31,6 +31,7 @@ from swarmctl.sweep import cell_env
 from swarmctl.training import torch_threads
 
 KINDS = ("wingman_zone", "wingman_out", "wingman_not_arrived", "wingman_early", "wingman_late")
+EARLY = KINDS.index("wingman_early")
 
 
 def _wingman_kinds(env: SwarmEnv) -> np.ndarray:
@@ -62,7 +63,7 @@ def study(run: Path, *, wingmen: int, obstacles: int, perturb_goal: bool, episod
         w = _wingman_kinds(env) & (outcome == M.WINGMEN_LATE)[:, None, None]  # only episodes the wingmen failed
         outcomes.append(outcome)
         kinds.append(w)
-        leads.append(((env.arrive_step[:, :1] - env.arrive_step[:, 1:]) * cfg.dt)[w[..., 3]])
+        leads.append(((env.arrive_step[:, :1] - env.arrive_step[:, 1:]) * cfg.dt)[w[..., EARLY]])
     outcome, w = np.concatenate(outcomes), np.concatenate(kinds)
     out = {"run": str(run), "wingmen": wingmen, "obstacles": obstacles, "perturb_goal": perturb_goal, "episodes": episodes,
            "seed": seed, "shield": shield, "success": float((outcome == M.SUCCESS).mean()),
