@@ -37,7 +37,7 @@ ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
 OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan")
-PLAN_TARGETS = ("leader", "goal")  # env.plan_target: what a wingman's planner steers toward ("relative-tgo-plan")
+PLAN_TARGETS = ("leader", "goal", "goal-wait")  # env.plan_target: what a wingman's planner steers toward ("relative-tgo-plan")
 SHIELD_ROLES = ("all", "leader", "wingmen")  # env.shield_roles: whose commands the geofence shield filters
 BACKWARDS = ("autograd", "fused", "compiled")  # how SacLearner computes gradients (sac.backward)
 # observation widths per layout: swarmctl.env.observations.obs_dim (10 for the paper's, 12-16 for the others)
@@ -99,7 +99,7 @@ class EnvConfig:
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
     observation: str = "relative-tgo"  # one of OBSERVATIONS (widths and columns: swarmctl/env/observations.py, docs/model.md)
-    plan_target: str = "leader"  # "relative-tgo-plan": wingmen plan toward the "leader" (session 30) or the "goal" (session 31)
+    plan_target: str = "leader"  # "relative-tgo-plan": wingmen plan toward the "leader" (session 30), the "goal" (31) or "goal-wait" (33)
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from swarmctl.env.geometry import wrap_angle
-from swarmctl.env.observations import OBS_BOUND, obs_fields
+from swarmctl.env.observations import OBS_BOUND, obs_fields, wait_angle
 from swarmctl.env.planner import PLAN_MARGIN, PLAN_MIN_REACH, PLAN_REACH, planned_heading
 from tests.helpers import make_env, scenario
 
@@ -101,3 +101,23 @@ def test_plan_observation_columns():
         res = env.step(rng.uniform(-1, 1, (16, 4, 2)))
         assert np.isfinite(res.obs).all() and np.abs(res.obs).max() <= OBS_BOUND
         np.testing.assert_allclose(np.hypot(res.obs[..., 12], res.obs[..., 13]), 1.0, atol=1e-5)
+
+
+def test_goal_wait_turns_an_early_wingman_by_its_wait_angle():
+    # no zone; the leader 3 km from the goal at 150 m/s: t_go 20 s. Wingman 1 at (5000, 3000),
+    # 3162 m from the goal at 400 m/s, is early: it closes at 3162 / 20 = 158 m/s if it flies
+    # arccos(158 / 400) = 66.7 deg off its bearing (18.4 deg), to its heading's side (right):
+    # -48.3 deg. Wingman 2, 3.3 km out at 150 m/s (22 s), is late and plans straight at the goal.
+    place = scenario(obstacles=[], wingmen=[{"x": 5000.0, "y": 3000.0, "heading": 0.0, "speed": 400.0},
+                                            {"x": 4700.0, "y": 4000.0, "heading": 0.0, "speed": 150.0}])
+    rel = {t: make_env(observation="relative-tgo-plan", wingmen=2, plan_target=t).reset(scenario=place)[0, :, 12:14]
+           for t in ("goal", "goal-wait")}
+    bearing = np.arctan2(1000.0, 3000.0)
+    wait = np.arccos(np.hypot(3000.0, 1000.0) / 20.0 / 400.0)
+    np.testing.assert_allclose(rel["goal"][1], [np.cos(bearing), np.sin(bearing)], atol=1e-6)
+    np.testing.assert_allclose(rel["goal-wait"][1], [np.cos(bearing - wait), np.sin(bearing - wait)], atol=1e-6)
+    np.testing.assert_array_equal(rel["goal-wait"][[0, 2]], rel["goal"][[0, 2]])
+    np.testing.assert_allclose(rel["goal"][[0, 2]], [[1.0, 0.0]] * 2, atol=1e-6)
+    # once the leader is in (t_go 0) nobody waits; flying at the angle closes at the leader's pace
+    assert wait_angle(np.array(3000.0), np.array(300.0), np.array(0.0)) == 0.0
+    np.testing.assert_allclose(300.0 * np.cos(wait_angle(np.array(3000.0), np.array(300.0), np.array(20.0))), 150.0)

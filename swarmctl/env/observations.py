@@ -28,7 +28,9 @@ one before the nearest switches to it.
 
 "relative-tgo-plan" (not in the paper): "relative-tgo" and two more values for every UAV: the
 cosine and sine of the local planner's heading (swarmctl.env.planner: around the zones toward
-the goal for the leader, toward the leader for a wingman) minus the UAV's own heading.
+the goal for the leader; for a wingman toward the leader, the goal, or with env.plan_target =
+"goal-wait" the goal turned by the angle that makes an early wingman arrive with the leader,
+`wait_angle`) minus the UAV's own heading.
 
 "relative" (not in the paper; same 10 columns) replaces the goal's and the nearest zone's
 plane coordinates (columns 4-7) by their offsets from the UAV in its body frame
@@ -217,17 +219,38 @@ def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: 
 def _observe_plan(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     """Fill columns 12, 13 of `out` (k, N, 14) with cos and sin of (planned heading - own heading):
     the planner's heading around the zones toward the goal (the leader; wingmen too with
-    env.plan_target = "goal") or toward the leader (wingmen, env.plan_target = "leader")."""
+    env.plan_target = "goal" or "goal-wait") or toward the leader (wingmen, env.plan_target =
+    "leader"). With "goal-wait" an early wingman plans toward the goal turned by its wait angle
+    (`wait_angle`) to the side it is heading, so that its planned closing speed is the leader's."""
     pos = env.pos[rows]
     target = np.broadcast_to(env.goal[rows][:, None, :], pos.shape)  # (k, N, 2): the goal for every UAV
+    heading = env.heading[rows]
     if env.cfg.plan_target == "leader":
         target = np.concatenate([target[:, :1], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
-    heading = env.heading[rows]
+    elif env.cfg.plan_target == "goal-wait":
+        to_goal = target - pos
+        err = wrap_angle(heading - np.arctan2(to_goal[..., 1], to_goal[..., 0]))  # (k, N) rad
+        tgo = time_to_go(norm2(to_goal), env.speed[rows], err, env.arrived[rows], env.reward_cfg.tgo_speed_floor)
+        angle = wait_angle(norm2(to_goal[:, 1:]), env.speed[rows][:, 1:], tgo[:, :1]) * np.where(err[:, 1:] < 0.0, -1.0, 1.0)
+        c, s = np.cos(angle), np.sin(angle)  # the wingmen's goal vectors turned by +-angle
+        turned = np.stack([c * to_goal[:, 1:, 0] - s * to_goal[:, 1:, 1], s * to_goal[:, 1:, 0] + c * to_goal[:, 1:, 1]], axis=-1)
+        target = np.concatenate([target[:, :1], pos[:, 1:] + turned], axis=1)
     plan = planned_heading(pos, heading, env.speed[rows], env.turn_max, target, env.obst_pos[rows], env.obst_radius[rows],
                            plane=(env.cfg.width, env.cfg.height))
     rel = plan - heading
     out[..., 12] = np.cos(rel)
     out[..., 13] = np.sin(rel)
+
+
+def wait_angle(dist: np.ndarray, speed: np.ndarray, tgo_leader: np.ndarray) -> np.ndarray:
+    """The angle in rad (in [0, pi/2]) off the bearing to the goal at which a wingman at `dist`
+    (m) from it, flying at `speed` (m/s), closes on the goal at dist / tgo_leader, so that it
+    arrives when the leader's Eq. (16) t_go `tgo_leader` (s) says the leader will: arccos of
+    that closing speed over `speed`, 0 for a wingman that is not early (dist / speed >=
+    tgo_leader) or once the leader has arrived (tgo_leader = 0). Shapes broadcast, e.g.
+    (k, N - 1) with (k, 1)."""
+    need = dist / np.maximum(tgo_leader, 1e-9)  # m/s: the closing speed that arrives with the leader
+    return np.where(tgo_leader > 0.0, np.arccos(np.clip(need / np.maximum(speed, 1e-9), 0.0, 1.0)), 0.0)
 
 
 def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray, *, body: bool) -> None:
