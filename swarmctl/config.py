@@ -100,6 +100,7 @@ class EnvConfig:
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
     observation: str = "relative-tgo"  # one of OBSERVATIONS (widths and columns: swarmctl/env/observations.py, docs/model.md)
     plan_target: str = "leader"  # "relative-tgo-plan": wingmen plan toward the "leader" (session 30), the "goal" (31) or "goal-wait" (33)
+    plan_margin: float = 150.0  # m the planner's path keeps from every zone rim ("relative-tgo-plan"; swarmctl/env/planner.py)
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)
@@ -116,15 +117,12 @@ class EnvConfig:
     )
 
     def __post_init__(self) -> None:
-        _positive(self, "width", "height", "dt", "eval_dt", "obstacle_radius", "goal_radius")
+        _positive(self, "width", "height", "dt", "eval_dt", "obstacle_radius", "goal_radius", "plan_margin")
         _non_negative(self, "obstacle_speed", "goal_perturb_sigma", "shield_horizon", "shield_margin")
         _check(self.wingmen >= 1, "wingmen", f"must be >= 1, got {self.wingmen}")
         _check(self.obstacles >= 0, "obstacles", f"must be >= 0, got {self.obstacles}")
-        _check(
-            self.obstacles_max == 0 or self.obstacles_max >= self.obstacles,
-            "obstacles_max",
-            f"must be 0 (off) or >= obstacles ({self.obstacles}), got {self.obstacles_max}",
-        )
+        _check(self.obstacles_max == 0 or self.obstacles_max >= self.obstacles, "obstacles_max",
+               f"must be 0 (off) or >= obstacles ({self.obstacles}), got {self.obstacles_max}")
         _check(self.obstacles_max == 0 or self.obstacles >= 1, "obstacles", "must be >= 1 when obstacles_max > 0")
         _check(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
         _check(0.0 <= self.shield_fraction <= 1.0, "shield_fraction", f"must be in [0, 1], got {self.shield_fraction}")

@@ -23,6 +23,9 @@ def test_planner_goes_straight_when_free_and_round_a_zone_in_the_way():
 
     # the leader's ray (2 km) needs 350 m beside a centre 1.5 km ahead: asin(350 / 1500) = 13.5 deg -> 15 deg
     np.testing.assert_allclose(plan(zones)[0], [np.deg2rad(15.0), 0.0], atol=1e-6)
+    # env.plan_margin = 400: 600 m beside it, asin(600 / 1500) = 23.6 deg -> 25 deg
+    wide = planned_heading(pos, heading, speed, turn, target, zones, radius, plane=PLANE, margin=400.0)
+    np.testing.assert_allclose(wide[0], [np.deg2rad(25.0), 0.0], atol=1e-6)
     assert np.array_equal(plan(zones[:, :0], radius[:, :0]), np.zeros((1, 2)))
     assert np.array_equal(plan(np.array([[[-1e9, -1e9]]])), np.zeros((1, 2)))  # a parked zone is never in the way
     # flying north at 400 m/s with the target due south: the straight ray south is free, but the

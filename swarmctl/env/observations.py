@@ -236,7 +236,7 @@ def _observe_plan(env: "SwarmEnv", rows, out: np.ndarray) -> None:
         turned = np.stack([c * to_goal[:, 1:, 0] - s * to_goal[:, 1:, 1], s * to_goal[:, 1:, 0] + c * to_goal[:, 1:, 1]], axis=-1)
         target = np.concatenate([target[:, :1], pos[:, 1:] + turned], axis=1)
     plan = planned_heading(pos, heading, env.speed[rows], env.turn_max, target, env.obst_pos[rows], env.obst_radius[rows],
-                           plane=(env.cfg.width, env.cfg.height))
+                           plane=(env.cfg.width, env.cfg.height), margin=env.cfg.plan_margin)
     rel = plan - heading
     out[..., 12] = np.cos(rel)
     out[..., 13] = np.sin(rel)

@@ -10,12 +10,12 @@ the planner tries the headings b, b + 5 deg, b - 5 deg, b + 10 deg, ... round to
 and keeps the first it can fly clear of the zones: a turn the short way round at the UAV's
 turn-rate limit and present speed (an arc of radius v / omega_max, tested as ARC_CHORDS
 chords), then a straight ray of length clip(distance to target, PLAN_MIN_REACH, PLAN_REACH),
-all of it PLAN_MARGIN clear of every zone rim (zones where they are now), ending inside the
+all of it `margin` (env.plan_margin, by default PLAN_MARGIN) clear of every zone rim (zones where they are now), ending inside the
 plane; with none such, the one that stays clearest (in squared distance). A greedy vector-field-histogram step that knows the
 UAV's turn, decentralised (own state, target, zone map), batched over environments, UAVs,
 headings and zones with no Python loop (only over the ARC_CHORDS + 1 segments).
 
-    heading = planned_heading(pos, heading, speed, turn_rate, target, zones, radius, plane=(W, H))  # (k, N) rad
+    heading = planned_heading(pos, heading, speed, turn_rate, target, zones, radius, plane=(W, H), margin=150.0)  # (k, N) rad
 """
 
 from __future__ import annotations
@@ -27,15 +27,15 @@ from swarmctl.env.geometry import norm2, wrap_angle
 PLAN_STEP = np.deg2rad(5.0)  # rad between candidate headings
 PLAN_REACH = 2000.0  # m: longest ray tested
 PLAN_MIN_REACH = 500.0  # m: shortest ray tested (a target close by still sees the zone behind it)
-PLAN_MARGIN = 150.0  # m the flown turn and ray keep from every zone rim
+PLAN_MARGIN = 150.0  # m the flown turn and ray keep from every zone rim (the default of env.plan_margin)
 ARC_CHORDS = 3  # the turn is tested as this many chords (at most 60 deg each: within 0.14 v / omega of the arc)
 OFFSETS = np.array([0.0] + [s * i * PLAN_STEP for i in range(1, 36) for s in (1.0, -1.0)] + [np.pi], dtype=np.float32)  # (73,) rad, by |offset|
 
 
 def _slack(a: np.ndarray, b: np.ndarray, zones: np.ndarray, keep2: np.ndarray) -> np.ndarray:
     """min over zones of (squared closest approach - keep2) in m^2, (r, C), of the segments
-    a -> b (r, C, 2) to the centres zones (r, M, 2); keep2 (r, M) = (radius + PLAN_MARGIN)^2.
-    >= 0: the segment keeps PLAN_MARGIN clear of every rim."""
+    a -> b (r, C, 2) to the centres zones (r, M, 2); keep2 (r, M) = (radius + margin)^2.
+    >= 0: the segment keeps the margin clear of every rim."""
     seg = b - a
     length = norm2(seg)  # (r, C)
     u = seg / np.maximum(length, 1e-6)[..., None]
@@ -72,13 +72,13 @@ def _scan(pos, heading, speed, turn_rate, target, zones, keep2, offsets, plane):
 
 
 def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, turn_rate: np.ndarray, target: np.ndarray,
-                    zones: np.ndarray, radius: np.ndarray, *, plane: tuple[float, float]) -> np.ndarray:
+                    zones: np.ndarray, radius: np.ndarray, *, plane: tuple[float, float], margin: float = PLAN_MARGIN) -> np.ndarray:
     """The planned heading (k, N) in rad (counter-clockwise from +x, not wrapped) of N UAVs in
     k environments.
 
     pos, target (k, N, 2) m; heading (k, N) rad; speed (k, N) m/s; turn_rate (N,) or (k, N) the
     turn-rate limits in rad/s; zones (k, M, 2) zone centres in m (zones parked far off the plane
-    are never in the way); radius (k, M) m; plane (width, height) m. Computed in float32; the
+    are never in the way); radius (k, M) m; plane (width, height) m; margin m from every rim. Computed in float32; the
     bearing itself is tested first and the other headings only for the UAVs it does not clear.
     """
     k, n = heading.shape
@@ -88,7 +88,7 @@ def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, tur
                                               for x in (pos, heading, speed, turn_rate, target))  # one row per UAV
     rows = (pos, heading, speed, turn_rate, target)
     zones_r = np.repeat(np.asarray(zones, dtype=f), n, axis=0)  # (k N, M, 2)
-    keep2 = np.repeat(((radius + PLAN_MARGIN) ** 2).astype(f), n, axis=0)
+    keep2 = np.repeat(((radius + margin) ** 2).astype(f), n, axis=0)
     free, _, cand = _scan(*rows, zones_r, keep2, OFFSETS[:1], plane)
     plan = cand[:, 0].astype(np.float64)
     blocked = np.flatnonzero(~free[:, 0])
