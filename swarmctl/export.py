@@ -33,6 +33,8 @@ FORMATS = ("onnx", "torchscript", "safetensors")
 SUFFIX = {"onnx": ".onnx", "torchscript": ".pt", "safetensors": ".safetensors"}
 ROLES = ("leader", "wingman")
 TOLERANCE = 1e-5
+PLAN_TARGET_WORDS = {"leader": "leader", "goal": "goal",
+                     "goal-wait": "goal, turned by the wait angle when early (swarmctl.env.observations.wait_angle)"}
 
 
 class RoleActor(nn.Module):
@@ -135,7 +137,8 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
                                                        f"body frame / {REL_SCALE:g} m (the nearest when only one zone is in play)"}
     extras["relative-tgo-plan"] = extras["relative-tgo"] | {"plan_cos, plan_sin": "cos, sin of the local planner's heading "
                                                            "minus own (swarmctl.env.planner: around the zones toward the goal, "
-                                                           f"for wingmen toward the {env.plan_target})"}
+                                                           f"for wingmen toward the {PLAN_TARGET_WORDS[env.plan_target]}; "
+                                                           f"{env.plan_margin:g} m clear of every zone rim)"}
     extra = extras.get(env.observation, {})
 
     def speed(limits) -> dict:
