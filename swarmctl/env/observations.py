@@ -169,11 +169,11 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
     if cfg.observation in PLUS_LAYOUTS:
         _observe_plus(env, rows, out, body=cfg.observation == "relative-plus")
     if cfg.observation in TGO_LAYOUTS:
-        _observe_tgo(env, rows, out)
+        tgo = _observe_tgo(env, rows, out)
     if cfg.observation == "relative-tgo2":
         _observe_second_zone(env, rows, obst_dist, idx, out)
     if cfg.observation == "relative-tgo-plan":
-        _observe_plan(env, rows, out)
+        _observe_plan(env, rows, tgo, out)
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
 
@@ -184,10 +184,10 @@ def body_frame(vec: np.ndarray, heading: np.ndarray) -> np.ndarray:
     return np.stack([vec[..., 0] * c + vec[..., 1] * s, vec[..., 1] * c - vec[..., 0] * s], axis=-1)
 
 
-def _observe_tgo(env: "SwarmEnv", rows, out: np.ndarray) -> None:
+def _observe_tgo(env: "SwarmEnv", rows, out: np.ndarray) -> np.ndarray:
     """Fill columns 10, 11 of `out` (k, N, 12): zeros for the leader; the leader's scaled speed
     and the clipped t_go gap (t_go,0 - t_go,k) / tgo_obs_cap for wingman k (Eq. 16's t_go = d / V_C,
-    V_C = max(v cos(phi), tgo_speed_floor), 0 once arrived)."""
+    V_C = max(v cos(phi), tgo_speed_floor), 0 once arrived). Returns that t_go (k, N) in s."""
     rc = env.reward_cfg
     pos, heading = env.pos[rows], env.heading[rows]
     to_goal = env.goal[rows][:, None, :] - pos
@@ -196,6 +196,7 @@ def _observe_tgo(env: "SwarmEnv", rows, out: np.ndarray) -> None:
     out[:, 0, 10:12] = 0.0
     out[:, 1:, 10] = out[:, :1, 3]
     out[:, 1:, 11] = np.clip(tgo[:, :1] - tgo[:, 1:], -rc.tgo_obs_cap, rc.tgo_obs_cap) / rc.tgo_obs_cap
+    return tgo
 
 
 def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: np.ndarray, out: np.ndarray) -> None:
@@ -216,24 +217,23 @@ def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: 
     out[..., 12:14] = body_frame(centre - env.pos[rows], env.heading[rows]) / REL_SCALE
 
 
-def _observe_plan(env: "SwarmEnv", rows, out: np.ndarray) -> None:
+def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> None:
     """Fill columns 12, 13 of `out` (k, N, 14) with cos and sin of (planned heading - own heading):
     the planner's heading around the zones toward the goal (the leader; wingmen too with
     env.plan_target = "goal" or "goal-wait") or toward the leader (wingmen, env.plan_target =
     "leader"). With "goal-wait" an early wingman plans toward the goal turned by its wait angle
-    (`wait_angle`) to the side it is heading, so that its planned closing speed is the leader's."""
+    (`wait_angle`, from the Eq. (16) t_go (k, N) in s of `_observe_tgo`) to the side it is
+    heading, so that its planned closing speed is the leader's."""
     pos = env.pos[rows]
     target = np.broadcast_to(env.goal[rows][:, None, :], pos.shape)  # (k, N, 2): the goal for every UAV
     heading = env.heading[rows]
     if env.cfg.plan_target == "leader":
         target = np.concatenate([target[:, :1], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
     elif env.cfg.plan_target == "goal-wait":
-        to_goal = target - pos
-        err = wrap_angle(heading - np.arctan2(to_goal[..., 1], to_goal[..., 0]))  # (k, N) rad
-        tgo = time_to_go(norm2(to_goal), env.speed[rows], err, env.arrived[rows], env.reward_cfg.tgo_speed_floor)
-        angle = wait_angle(norm2(to_goal[:, 1:]), env.speed[rows][:, 1:], tgo[:, :1]) * np.where(err[:, 1:] < 0.0, -1.0, 1.0)
-        c, s = np.cos(angle), np.sin(angle)  # the wingmen's goal vectors turned by +-angle
-        turned = np.stack([c * to_goal[:, 1:, 0] - s * to_goal[:, 1:, 1], s * to_goal[:, 1:, 0] + c * to_goal[:, 1:, 1]], axis=-1)
+        to_goal = target[:, 1:] - pos[:, 1:]  # (k, N - 1, 2) m
+        side = np.where(wrap_angle(heading[:, 1:] - np.arctan2(to_goal[..., 1], to_goal[..., 0])) < 0.0, -1.0, 1.0)
+        angle = side * wait_angle(norm2(to_goal), env.speed[rows][:, 1:], tgo[:, :1])
+        turned = body_frame(to_goal, -angle)  # the goal vectors turned counter-clockwise by angle
         target = np.concatenate([target[:, :1], pos[:, 1:] + turned], axis=1)
     plan = planned_heading(pos, heading, env.speed[rows], env.turn_max, target, env.obst_pos[rows], env.obst_radius[rows],
                            plane=(env.cfg.width, env.cfg.height), margin=env.cfg.plan_margin)

@@ -10,10 +10,11 @@ the planner tries the headings b, b + 5 deg, b - 5 deg, b + 10 deg, ... round to
 and keeps the first it can fly clear of the zones: a turn the short way round at the UAV's
 turn-rate limit and present speed (an arc of radius v / omega_max, tested as ARC_CHORDS
 chords), then a straight ray of length clip(distance to target, PLAN_MIN_REACH, PLAN_REACH),
-all of it `margin` (env.plan_margin, by default PLAN_MARGIN) clear of every zone rim (zones where they are now), ending inside the
-plane; with none such, the one that stays clearest (in squared distance). A greedy vector-field-histogram step that knows the
-UAV's turn, decentralised (own state, target, zone map), batched over environments, UAVs,
-headings and zones with no Python loop (only over the ARC_CHORDS + 1 segments).
+all of it `margin` (env.plan_margin) clear of every zone rim (zones where they are now),
+ending inside the plane; with none such, the one that stays clearest (in squared distance).
+A greedy vector-field-histogram step that knows the UAV's turn, decentralised (own state,
+target, zone map), batched over environments, UAVs, headings and zones with no Python loop
+(only over the ARC_CHORDS + 1 segments).
 
     heading = planned_heading(pos, heading, speed, turn_rate, target, zones, radius, plane=(W, H), margin=150.0)  # (k, N) rad
 """
@@ -22,12 +23,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarmctl.config import EnvConfig
 from swarmctl.env.geometry import norm2, wrap_angle
 
 PLAN_STEP = np.deg2rad(5.0)  # rad between candidate headings
 PLAN_REACH = 2000.0  # m: longest ray tested
 PLAN_MIN_REACH = 500.0  # m: shortest ray tested (a target close by still sees the zone behind it)
-PLAN_MARGIN = 150.0  # m the flown turn and ray keep from every zone rim (the default of env.plan_margin)
+PLAN_MARGIN = EnvConfig.plan_margin  # m the flown turn and ray keep from every zone rim, by default (env.plan_margin)
 ARC_CHORDS = 3  # the turn is tested as this many chords (at most 60 deg each: within 0.14 v / omega of the arc)
 OFFSETS = np.array([0.0] + [s * i * PLAN_STEP for i in range(1, 36) for s in (1.0, -1.0)] + [np.pi], dtype=np.float32)  # (73,) rad, by |offset|
 
@@ -78,8 +80,9 @@ def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, tur
 
     pos, target (k, N, 2) m; heading (k, N) rad; speed (k, N) m/s; turn_rate (N,) or (k, N) the
     turn-rate limits in rad/s; zones (k, M, 2) zone centres in m (zones parked far off the plane
-    are never in the way); radius (k, M) m; plane (width, height) m; margin m from every rim. Computed in float32; the
-    bearing itself is tested first and the other headings only for the UAVs it does not clear.
+    are never in the way); radius (k, M) m; plane (width, height) m; margin m from every rim.
+    Computed in float32; the bearing itself is tested first and the other headings only for
+    the UAVs it does not clear.
     """
     k, n = heading.shape
     f = np.float32
