@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 
 from swarmctl.errors import SwarmctlError  # noqa: E402
 from swarmctl.report import run_file_path  # noqa: E402
-from swarmctl.store.runfile import RunFile, read_run  # noqa: E402
+from swarmctl.store.runfile import RunFile, read_group, read_run  # noqa: E402
 
 KINDS = ("curves", "trajectory", "coordination", "sweep")
 
@@ -94,7 +94,7 @@ def trajectory_data(path: Path, *, label: str | None = None, cell: str | None = 
         chosen = cell or cells[0]
         if chosen not in cells:
             raise SwarmctlError(f"evaluation {name!r} has no cell {chosen!r} (has: {', '.join(cells)})")
-        out = {k: v[...] for k, v in g[chosen]["trajectory"].items()}
+        out = read_group(g[chosen]["trajectory"])
         out.update(label=name, cell=chosen, steps=g[chosen]["steps"][...], outcome=g[chosen]["outcome"][...])
         return out
 

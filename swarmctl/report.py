@@ -18,7 +18,7 @@ from swarmctl.config import SAC_ALGOS, config_from_dict
 from swarmctl.errors import SwarmctlError
 from swarmctl.policy import snapshots
 from swarmctl.store.evalstore import load_evals
-from swarmctl.store.runfile import RunFile, read_run
+from swarmctl.store.runfile import RunFile, read_group, read_run
 
 
 def run_file_path(path: Path) -> Path:
@@ -69,8 +69,8 @@ def _gather(run: RunFile, h5: Path, bins: int) -> dict:
         cfg = config_from_dict(tomllib.loads(run.config_toml))
     except (tomllib.TOMLDecodeError, SwarmctlError) as err:
         raise SwarmctlError(f"{h5}: the stored config is not valid ({err})") from None
-    eps = {k: v[...] for k, v in f["episodes"].items()} if "episodes" in f else {}
-    learner = {k: v[...] for k, v in f["learner"].items()} if "learner" in f else {}
+    eps = read_group(f["episodes"]) if "episodes" in f else {}
+    learner = read_group(f["learner"]) if "learner" in f else {}
     n = min((len(v) for v in eps.values()), default=0)
     eps = {k: v[:n] for k, v in eps.items()}
     counters = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f["counters"].attrs.items()} if "counters" in f else {}

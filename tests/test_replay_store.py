@@ -14,7 +14,7 @@ import torch
 from swarmctl.errors import SwarmctlError
 from swarmctl.learner.replay import FIELDS, Replay
 from swarmctl.store.checkpoints import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from swarmctl.store.runfile import RunFile, read_run
+from swarmctl.store.runfile import RunFile, read_group, read_run
 
 
 def rows(rng, n, n_uavs=2):
@@ -126,12 +126,15 @@ def test_read_run_never_fails_on_a_file_being_written(tmp_path):
     writer = subprocess.Popen([sys.executable, "-c", WRITER, str(path)])
 
     def read(run):
-        return {k: v[...] for g in ("episodes", "learner") for k, v in run.f[g].items()}, dict(run.f["counters"].attrs)
+        return {**read_group(run.f["episodes"]), **read_group(run.f["learner"])}, dict(run.f["counters"].attrs)
 
     try:
-        time.sleep(0.5)
-        reads, deadline = 0, time.time() + 4
-        while time.time() < deadline:
+        started = time.time() + 60  # the writer imports torch first: slow on a loaded machine
+        while "episode" not in read_run(path, read)[0]:
+            assert writer.poll() is None and time.time() < started, "the writer never wrote an episode"
+            time.sleep(0.05)
+        reads, deadline = 0, time.time() + 10
+        while time.time() < deadline and reads < 300:
             eps, _ = read_run(path, read)
             assert len(eps["episode"]) > 0
             reads += 1

@@ -152,7 +152,7 @@ class RunFile:
 
     def episodes(self) -> dict[str, np.ndarray]:
         """Every episode column as an array."""
-        return {name: ds[...] for name, ds in self.f["episodes"].items()}
+        return read_group(self.f["episodes"])
 
     def close(self) -> None:
         """Flush (if writable) and close (idempotent)."""
@@ -160,6 +160,16 @@ class RunFile:
             if self.f.mode != "r":
                 self.f.flush()
             self.f.close()
+
+
+def read_group(group: h5py.Group) -> dict[str, np.ndarray]:
+    """Every dataset of `group` as an in-memory array, by name.
+
+    Looks each one up by name: h5py's `group.items()` yields None for a link whose object a
+    live writer has not finished writing, where `group[name]` raises KeyError, which
+    `read_run` treats as a torn read and retries.
+    """
+    return {name: group[name][...] for name in group}
 
 
 def _signature(path: Path) -> tuple[int, int] | None:
