@@ -101,6 +101,7 @@ class EnvConfig:
     observation: str = "relative-tgo"  # one of OBSERVATIONS (widths and columns: swarmctl/env/observations.py, docs/model.md)
     plan_target: str = "leader"  # "relative-tgo-plan": wingmen plan toward the "leader" (session 30), the "goal" (31) or "goal-wait" (33)
     plan_margin: float = 150.0  # m the planner's path keeps from every zone rim ("relative-tgo-plan"; swarmctl/env/planner.py)
+    plan_turn_cost: float = 0.0  # rad/rad: the planner's weight on a candidate's turn from own heading (0: nearest the bearing)
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)
@@ -118,7 +119,7 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         _positive(self, "width", "height", "dt", "eval_dt", "obstacle_radius", "goal_radius", "plan_margin")
-        _non_negative(self, "obstacle_speed", "goal_perturb_sigma", "shield_horizon", "shield_margin")
+        _non_negative(self, "obstacle_speed", "goal_perturb_sigma", "shield_horizon", "shield_margin", "plan_turn_cost")
         _check(self.wingmen >= 1, "wingmen", f"must be >= 1, got {self.wingmen}")
         _check(self.obstacles >= 0, "obstacles", f"must be >= 0, got {self.obstacles}")
         _check(self.obstacles_max == 0 or self.obstacles_max >= self.obstacles, "obstacles_max",

@@ -138,7 +138,9 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     extras["relative-tgo-plan"] = extras["relative-tgo"] | {"plan_cos, plan_sin": "cos, sin of the local planner's heading "
                                                            "minus own (swarmctl.env.planner: around the zones toward the goal, "
                                                            f"for wingmen toward the {PLAN_TARGET_WORDS[env.plan_target]}; "
-                                                           f"{env.plan_margin:g} m clear of every zone rim)"}
+                                                           f"{env.plan_margin:g} m clear of every zone rim"
+                                                           + (f"; turn cost {env.plan_turn_cost:g} rad per rad of turn"
+                                                              if env.plan_turn_cost else "") + ")"}
     extra = extras.get(env.observation, {})
 
     def speed(limits) -> dict:

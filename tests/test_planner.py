@@ -26,6 +26,13 @@ def test_planner_goes_straight_when_free_and_round_a_zone_in_the_way():
     # env.plan_margin = 400: 600 m beside it, asin(600 / 1500) = 23.6 deg -> 25 deg
     wide = planned_heading(pos, heading, speed, turn, target, zones, radius, plane=PLANE, margin=400.0)
     np.testing.assert_allclose(wide[0], [np.deg2rad(25.0), 0.0], atol=1e-6)
+    # env.plan_turn_cost: a leader heading 6 deg right of the bearing is sent round the zone's
+    # left side by default (the +15 deg candidate is tried first) and round its right with a cost
+    right = np.array([[-0.1, 0.0]])
+    np.testing.assert_allclose(plan(zones, h=right)[0, 0], np.deg2rad(15.0), atol=1e-6)
+    costly = planned_heading(pos, right, speed, turn, target, zones, radius, plane=PLANE, turn_cost=1.0)
+    np.testing.assert_allclose(costly[0], [np.deg2rad(-15.0), 0.0], atol=1e-6)
+    assert np.array_equal(planned_heading(pos, heading, speed, turn, target, zones, radius, plane=PLANE, turn_cost=1.0), plan(zones))
     assert np.array_equal(plan(zones[:, :0], radius[:, :0]), np.zeros((1, 2)))
     assert np.array_equal(plan(np.array([[[-1e9, -1e9]]])), np.zeros((1, 2)))  # a parked zone is never in the way
     # flying north at 400 m/s with the target due south: the straight ray south is free, but the

@@ -236,7 +236,8 @@ def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> No
         turned = body_frame(to_goal, -angle)  # the goal vectors turned counter-clockwise by angle
         target = np.concatenate([target[:, :1], pos[:, 1:] + turned], axis=1)
     plan = planned_heading(pos, heading, env.speed[rows], env.turn_max, target, env.obst_pos[rows], env.obst_radius[rows],
-                           plane=(env.cfg.width, env.cfg.height), margin=env.cfg.plan_margin)
+                           plane=(env.cfg.width, env.cfg.height), margin=env.cfg.plan_margin,
+                           turn_cost=env.cfg.plan_turn_cost)
     rel = plan - heading
     out[..., 12] = np.cos(rel)
     out[..., 13] = np.sin(rel)

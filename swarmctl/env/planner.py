@@ -16,7 +16,7 @@ A greedy vector-field-histogram step that knows the UAV's turn, decentralised (o
 target, zone map), batched over environments, UAVs, headings and zones with no Python loop
 (only over the ARC_CHORDS + 1 segments).
 
-    heading = planned_heading(pos, heading, speed, turn_rate, target, zones, radius, plane=(W, H), margin=150.0)  # (k, N) rad
+    heading = planned_heading(pos, heading, speed, turn_rate, target, zones, radius, plane=(W, H), margin=150.0, turn_cost=0.0)  # (k, N) rad
 """
 
 from __future__ import annotations
@@ -74,7 +74,8 @@ def _scan(pos, heading, speed, turn_rate, target, zones, keep2, offsets, plane):
 
 
 def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, turn_rate: np.ndarray, target: np.ndarray,
-                    zones: np.ndarray, radius: np.ndarray, *, plane: tuple[float, float], margin: float = PLAN_MARGIN) -> np.ndarray:
+                    zones: np.ndarray, radius: np.ndarray, *, plane: tuple[float, float], margin: float = PLAN_MARGIN,
+                    turn_cost: float = 0.0) -> np.ndarray:
     """The planned heading (k, N) in rad (counter-clockwise from +x, not wrapped) of N UAVs in
     k environments.
 
@@ -82,7 +83,10 @@ def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, tur
     turn-rate limits in rad/s; zones (k, M, 2) zone centres in m (zones parked far off the plane
     are never in the way); radius (k, M) m; plane (width, height) m; margin m from every rim.
     Computed in float32; the bearing itself is tested first and the other headings only for
-    the UAVs it does not clear.
+    the UAVs it does not clear. With the bearing blocked, the clear heading nearest the
+    bearing wins; `turn_cost` (rad per rad, env.plan_turn_cost) > 0 adds that much of each
+    candidate's turn from the UAV's own heading to its distance from the bearing, so a UAV
+    already turning to one side of a zone is not sent round the other side for a few degrees.
     """
     k, n = heading.shape
     f = np.float32
@@ -97,6 +101,11 @@ def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, tur
     blocked = np.flatnonzero(~free[:, 0])
     if blocked.size:
         free, slack, cand = _scan(*(x[blocked] for x in rows), zones_r[blocked], keep2[blocked], OFFSETS, plane)
-        pick = np.where(free.any(axis=-1), np.argmax(free, axis=-1), np.argmax(slack, axis=-1))
+        if turn_cost > 0.0:
+            cost = np.abs(OFFSETS) + turn_cost * np.abs(wrap_angle(cand - heading[blocked, None]))  # (b, C) rad
+            first = np.argmin(np.where(free, cost, np.inf), axis=-1)
+        else:
+            first = np.argmax(free, axis=-1)  # OFFSETS are in order of |offset|
+        pick = np.where(free.any(axis=-1), first, np.argmax(slack, axis=-1))
         plan[blocked] = cand[np.arange(blocked.size), pick]
     return plan.reshape(k, n)
