@@ -26,7 +26,7 @@ from torch import nn
 
 from swarmctl import __version__
 from swarmctl.config import to_toml
-from swarmctl.env.observations import BODY_FRAME, GOAL_SCALE, OBS_BOUND, REL_SCALE, obs_fields
+from swarmctl.env.observations import BODY_FRAME, GOAL_SCALE, OBS_BOUND, REL_SCALE, TTC_CAP, obs_fields
 from swarmctl.errors import SwarmctlError
 
 FORMATS = ("onnx", "torchscript", "safetensors")
@@ -141,6 +141,9 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
                                                            f"{env.plan_margin:g} m clear of every zone rim"
                                                            + (f"; turn cost {env.plan_turn_cost:g} rad per rad of turn"
                                                               if env.plan_turn_cost else "") + ")"}
+    extras["relative-tgo-plan-ttc"] = extras["relative-tgo-plan"] | {"plan_ttc": "1 - t / "
+                                                                     f"{TTC_CAP:g} s clipped to [0, 1], t the time until the UAV, "
+                                                                     f"flying straight on, comes within {env.plan_margin:g} m of a zone rim"}
     extra = extras.get(env.observation, {})
 
     def speed(limits) -> dict:

@@ -6,7 +6,7 @@ import numpy as np
 
 from swarmctl.env.geometry import wrap_angle
 from swarmctl.env.observations import OBS_BOUND, obs_fields, wait_angle
-from swarmctl.env.planner import PLAN_MARGIN, PLAN_MIN_REACH, PLAN_REACH, planned_heading
+from swarmctl.env.planner import PLAN_MARGIN, PLAN_MIN_REACH, PLAN_REACH, planned_heading, time_to_zone
 from tests.helpers import make_env, scenario
 
 PLANE = (10_000.0, 8_000.0)
@@ -104,13 +104,32 @@ def test_plan_observation_columns():
     goal_obs = make_env(observation="relative-tgo-plan", plan_target="goal").reset(scenario=scenario())
     np.testing.assert_allclose(goal_obs[0, :, 12:14], [[np.cos(np.deg2rad(15)), np.sin(np.deg2rad(15))]] * 2, atol=1e-6)
     np.testing.assert_array_equal(goal_obs[0, 0], obs[0, 0])
-    env = make_env(n_envs=16, wingmen=3, observation="relative-tgo-plan", obstacles=1, obstacles_max=10, scenario="random")
+    # "relative-tgo-plan-ttc": the leader, 1500 - 350 m from the zone's kept circle at 150 m/s, has
+    # 7.67 s (column 1 - 7.67 / 10); the wingman 300 m further back 9.67 s
+    ttc = make_env(observation="relative-tgo-plan-ttc").reset(scenario=scenario())
+    assert ttc.shape == (1, 2, 15) and obs_fields("relative-tgo-plan-ttc")[0][-3:] == ("plan_cos", "plan_sin", "plan_ttc")
+    np.testing.assert_array_equal(ttc[..., :14], obs)
+    np.testing.assert_allclose(ttc[0, :, 14], [1.0 - 1150.0 / 150.0 / 10.0, 1.0 - 1450.0 / 150.0 / 10.0], atol=1e-6)
+    env = make_env(n_envs=16, wingmen=3, observation="relative-tgo-plan-ttc", obstacles=1, obstacles_max=10, scenario="random")
     env.reset()
     rng = np.random.default_rng(0)
     for _ in range(50):
         res = env.step(rng.uniform(-1, 1, (16, 4, 2)))
         assert np.isfinite(res.obs).all() and np.abs(res.obs).max() <= OBS_BOUND
         np.testing.assert_allclose(np.hypot(res.obs[..., 12], res.obs[..., 13]), 1.0, atol=1e-5)
+        assert (res.obs[..., 14] >= 0.0).all() and (res.obs[..., 14] <= 1.0).all()
+
+
+def test_time_to_zone_along_the_heading():
+    # a zone of radius 200 m at (2000, 0), margin 150 m: straight at it 1650 m to go at 100 m/s;
+    # 30 deg off the line misses it (2000 sin 30 deg = 1000 m > 350 m); inside the margin 0; behind inf
+    pos = np.array([[[0.0, 0.0], [0.0, 0.0], [1800.0, 0.0], [2500.0, 0.0], [0.0, 300.0]]])
+    heading = np.array([[0.0, np.pi / 6, 0.0, 0.0, 0.0]])
+    zones, radius = np.array([[[2000.0, 0.0]]]), np.array([[200.0]])
+    got = time_to_zone(pos, heading, np.full((1, 5), 100.0), zones, radius, margin=150.0)
+    # the last UAV flies 300 m beside the centre: it enters the kept circle sqrt(350^2 - 300^2) m short of abeam
+    np.testing.assert_allclose(got[0], [16.5, np.inf, 0.0, np.inf, (2000.0 - np.sqrt(350.0 ** 2 - 300.0 ** 2)) / 100.0])
+    assert np.isinf(time_to_zone(pos, heading, np.full((1, 5), 100.0), zones[:, :0], radius[:, :0])).all()
 
 
 def test_goal_wait_turns_an_early_wingman_by_its_wait_angle():

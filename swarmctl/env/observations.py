@@ -32,6 +32,11 @@ the goal for the leader; for a wingman toward the leader, the goal, or with env.
 "goal-wait" the goal turned by the angle that makes an early wingman arrive with the leader,
 `wait_angle`) minus the UAV's own heading.
 
+"relative-tgo-plan-ttc" (not in the paper, session 34): "relative-tgo-plan" and one more value
+for every UAV, how soon it must turn: 1 - t / TTC_CAP, t the time (s) until, flying straight
+on, it comes within env.plan_margin of a zone rim (swarmctl.env.planner.time_to_zone), clipped
+to [0, 1] (0: nothing ahead within TTC_CAP s, 1: now).
+
 "relative" (not in the paper; same 10 columns) replaces the goal's and the nearest zone's
 plane coordinates (columns 4-7) by their offsets from the UAV in its body frame
 (forward, left), the goal's divided by GOAL_SCALE = 5 km, the zone centre's by REL_SCALE:
@@ -51,7 +56,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from swarmctl.env.geometry import norm2, time_to_go, wrap_angle
-from swarmctl.env.planner import planned_heading
+from swarmctl.env.planner import planned_heading, time_to_zone
 from swarmctl.env.scenarios import PARKED
 
 if TYPE_CHECKING:
@@ -61,6 +66,8 @@ OBS_DIM = 10
 PLUS_DIM = 16
 TGO_DIM = 12
 TGO2_DIM = 14
+TTC_DIM = 15
+TTC_CAP = 10.0  # s: "relative-tgo-plan-ttc" reads 0 for a zone further ahead than this
 OBS_BOUND = 1.5
 REL_SCALE = 2000.0  # m: relative vectors of the "plus" observation are divided by this
 GOAL_SCALE = 5000.0  # m: the "relative" observation's goal offset is divided by this
@@ -73,10 +80,12 @@ LEADER_TGO = ("zero_10", "zero_11")
 WINGMAN_TGO = ("leader_speed", "tgo_gap")
 SECOND_ZONE = ("obstacle2_forward", "obstacle2_left")  # "relative-tgo2": columns 12, 13 of every UAV
 PLAN = ("plan_cos", "plan_sin")  # "relative-tgo-plan": columns 12, 13 of every UAV
+TTC = ("plan_ttc",)  # "relative-tgo-plan-ttc": column 14 of every UAV
+PLAN_LAYOUTS = ("relative-tgo-plan", "relative-tgo-plan-ttc")  # layouts with the planner's columns 12, 13
 RELATIVE = ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")  # replace columns 4-7
-BODY_FRAME = ("relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan")  # layouts with the goal and zone in the body frame
+BODY_FRAME = ("relative", "relative-plus", "relative-tgo", "relative-tgo2") + PLAN_LAYOUTS  # layouts with the goal and zone in the body frame
 PLUS_LAYOUTS = ("plus", "relative-plus")  # masac-ca+'s 16-value layouts
-TGO_LAYOUTS = ("relative-tgo", "relative-tgo2", "relative-tgo-plan")  # layouts with the wingman's t_go columns 10, 11
+TGO_LAYOUTS = ("relative-tgo", "relative-tgo2") + PLAN_LAYOUTS  # layouts with the wingman's t_go columns 10, 11
 
 
 def plus_layout(observation: str) -> str:
@@ -87,8 +96,9 @@ def plus_layout(observation: str) -> str:
 
 def obs_dim(observation: str) -> int:
     """Values per UAV observation: 10 for "paper" and "relative", 12 for "relative-tgo", 14 for
-    "relative-tgo2" and "relative-tgo-plan", 16 for the plus layouts."""
-    return {"relative-tgo": TGO_DIM, "relative-tgo2": TGO2_DIM, "relative-tgo-plan": TGO2_DIM, "plus": PLUS_DIM, "relative-plus": PLUS_DIM}.get(observation, OBS_DIM)
+    "relative-tgo2" and "relative-tgo-plan", 15 for "relative-tgo-plan-ttc", 16 for the plus layouts."""
+    return {"relative-tgo": TGO_DIM, "relative-tgo2": TGO2_DIM, "relative-tgo-plan": TGO2_DIM, "relative-tgo-plan-ttc": TTC_DIM,
+            "plus": PLUS_DIM, "relative-plus": PLUS_DIM}.get(observation, OBS_DIM)
 
 
 def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -109,6 +119,9 @@ def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     if observation == "relative-tgo-plan":
         leader, wingman = obs_fields("relative-tgo")
         return leader + PLAN, wingman + PLAN
+    if observation == "relative-tgo-plan-ttc":
+        leader, wingman = obs_fields("relative-tgo-plan")
+        return leader + TTC, wingman + TTC
     return LEADER_FIELDS, WINGMAN_FIELDS
 
 
@@ -172,8 +185,11 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
         tgo = _observe_tgo(env, rows, out)
     if cfg.observation == "relative-tgo2":
         _observe_second_zone(env, rows, obst_dist, idx, out)
-    if cfg.observation == "relative-tgo-plan":
+    if cfg.observation in PLAN_LAYOUTS:
         _observe_plan(env, rows, tgo, out)
+    if cfg.observation == "relative-tgo-plan-ttc":
+        t = time_to_zone(pos, heading, env.speed[rows], obst_pos, radius, margin=cfg.plan_margin)  # (k, N) s
+        out[..., 14] = 1.0 - np.minimum(t / TTC_CAP, 1.0)
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
 
@@ -218,7 +234,7 @@ def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: 
 
 
 def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> None:
-    """Fill columns 12, 13 of `out` (k, N, 14) with cos and sin of (planned heading - own heading):
+    """Fill columns 12, 13 of `out` (k, N, 14 or 15) with cos and sin of (planned heading - own heading):
     the planner's heading around the zones toward the goal (the leader; wingmen too with
     env.plan_target = "goal" or "goal-wait") or toward the leader (wingmen, env.plan_target =
     "leader"). With "goal-wait" an early wingman plans toward the goal turned by its wait angle

@@ -17,6 +17,9 @@ target, zone map), batched over environments, UAVs, headings and zones with no P
 (only over the ARC_CHORDS + 1 segments).
 
     heading = planned_heading(pos, heading, speed, turn_rate, target, zones, radius, plane=(W, H), margin=150.0, turn_cost=0.0)  # (k, N) rad
+
+`time_to_zone` is the "relative-tgo-plan-ttc" observation's urgency (session 34): how long a
+UAV that holds its heading and speed has before it comes within the margin of a rim.
 """
 
 from __future__ import annotations
@@ -32,6 +35,24 @@ PLAN_MIN_REACH = 500.0  # m: shortest ray tested (a target close by still sees t
 PLAN_MARGIN = EnvConfig.plan_margin  # m the flown turn and ray keep from every zone rim, by default (env.plan_margin)
 ARC_CHORDS = 3  # the turn is tested as this many chords (at most 60 deg each: within 0.14 v / omega of the arc)
 OFFSETS = np.array([0.0] + [s * i * PLAN_STEP for i in range(1, 36) for s in (1.0, -1.0)] + [np.pi], dtype=np.float32)  # (73,) rad, by |offset|
+
+
+def time_to_zone(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, zones: np.ndarray, radius: np.ndarray, *,
+                 margin: float = PLAN_MARGIN) -> np.ndarray:
+    """Seconds (k, N) until each UAV, flying straight on at its heading and speed, comes within
+    `margin` of a zone rim: 0 for a UAV already that close, +inf where its line misses every
+    zone (or there are none). pos (k, N, 2) m; heading, speed (k, N) rad, m/s; zones (k, M, 2)
+    centres in m; radius (k, M) m."""
+    if zones.shape[1] == 0:
+        return np.full(heading.shape, np.inf)
+    rel = zones[:, None, :, :] - pos[:, :, None, :]  # (k, N, M, 2)
+    along = rel[..., 0] * np.cos(heading)[..., None] + rel[..., 1] * np.sin(heading)[..., None]  # (k, N, M) m ahead
+    keep2 = ((radius + margin) ** 2)[:, None, :]
+    miss2 = rel[..., 0] ** 2 + rel[..., 1] ** 2 - along ** 2  # squared distance of each centre from the line
+    half = np.sqrt(np.maximum(keep2 - miss2, 0.0))
+    hit = (miss2 < keep2) & (along + half > 0.0)  # the line crosses the kept circle, not all of it behind
+    dist = np.where(hit, np.maximum(along - half, 0.0), np.inf).min(axis=-1)  # (k, N) m
+    return dist / np.maximum(speed, 1e-9)
 
 
 def _slack(a: np.ndarray, b: np.ndarray, zones: np.ndarray, keep2: np.ndarray) -> np.ndarray:
