@@ -39,7 +39,8 @@ def test_paper_values_in_si_units():
     shield = load_config(ROOT / "configs" / "shield.toml")
     assert shield.env == dataclasses.replace(cfg.env, obstacles_max=10, shield_horizon=2.0) and shield.sac == cfg.sac
     planner = load_config(ROOT / "configs" / "planner.toml")
-    assert planner.env == dataclasses.replace(cfg.env, wingmen=3, obstacles_max=10, observation="relative-tgo-plan", plan_target="goal-wait") and planner.sac == cfg.sac
+    assert planner.env == dataclasses.replace(cfg.env, wingmen=3, obstacles_max=10, observation="relative-tgo-plan", plan_target="goal-wait",
+                                                plan_turn_cost=1.0) and planner.sac == cfg.sac
     fast = load_config(ROOT / "configs" / "fast.toml")
     assert fast.sac == dataclasses.replace(cfg.sac, backward="compiled", bf16=True) and fast.env == cfg.env
 
