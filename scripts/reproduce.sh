@@ -71,7 +71,8 @@ for seed in $SEEDS; do
          "maddpg-defaults-floor1 maddpg $seed $F1"
          "masac-ca+-floor1 masac-ca+ $seed --wingmen 2 $AG $F1" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG $F1"
          "masac-ca-shield masac-ca $seed --config configs/shield.toml"  # the geofence shield (not in the paper), session 25
-         "masac-ca-plan masac-ca $seed --config configs/planner.toml")  # a planner's heading in the observation (not in the paper), sessions 30-34; 3 wingmen, early wingmen wait
+         "masac-ca-plan masac-ca $seed --config configs/planner.toml"  # a planner's heading in the observation (not in the paper), sessions 30-34; 3 wingmen, early wingmen wait
+         "masac-ca-plan-ttc masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc")  # and its time to a zone ahead (session 34; ships as masac-ca-plan)
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"
