@@ -129,9 +129,9 @@ def test_read_run_never_fails_on_a_file_being_written(tmp_path):
         return {**read_group(run.f["episodes"]), **read_group(run.f["learner"])}, dict(run.f["counters"].attrs)
 
     try:
-        started = time.time() + 60  # the writer imports torch first: slow on a loaded machine
+        give_up = time.time() + 60  # the writer imports torch first: slow on a loaded machine
         while "episode" not in read_run(path, read)[0]:
-            assert writer.poll() is None and time.time() < started, "the writer never wrote an episode"
+            assert writer.poll() is None and time.time() < give_up, "the writer never wrote an episode"
             time.sleep(0.05)
         reads, deadline = 0, time.time() + 10
         while time.time() < deadline and reads < 300:

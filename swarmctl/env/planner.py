@@ -122,11 +122,8 @@ def planned_heading(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, tur
     blocked = np.flatnonzero(~free[:, 0])
     if blocked.size:
         free, slack, cand = _scan(*(x[blocked] for x in rows), zones_r[blocked], keep2[blocked], OFFSETS, plane)
-        if turn_cost > 0.0:
-            cost = np.abs(OFFSETS) + turn_cost * np.abs(wrap_angle(cand - heading[blocked, None]))  # (b, C) rad
-            first = np.argmin(np.where(free, cost, np.inf), axis=-1)
-        else:
-            first = np.argmax(free, axis=-1)  # OFFSETS are in order of |offset|
-        pick = np.where(free.any(axis=-1), first, np.argmax(slack, axis=-1))
+        cost = np.abs(OFFSETS) + turn_cost * np.abs(wrap_angle(cand - heading[blocked, None]))  # (b, C) rad
+        best = np.argmin(np.where(free, cost, np.inf), axis=-1)  # ties: the first, +x before -x
+        pick = np.where(free.any(axis=-1), best, np.argmax(slack, axis=-1))
         plan[blocked] = cand[np.arange(blocked.size), pick]
     return plan.reshape(k, n)
