@@ -50,7 +50,8 @@ paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op
   the `_compiled_bf16` keys: the same with `sac.bf16 = true` (the hidden-by-hidden products in
   bfloat16); compile_s: seconds of each one's first call, which compiles (about 30 s cold, a
   few seconds from inductor's on-disk cache); meets_*_target_compiled(_bf16): the targets for
-  them. `--quick` times the compiled variants at 1+1 only (no `_4_wingmen` keys for them);
+  them. `--quick` times the float32 compiled variant at 1+1 only (no `_compiled_bf16` keys and
+  no compiled `_4_wingmen` keys: each cold compile costs about 30-45 s of a smoke test);
 * joint_updates_per_s_bf16: `sac.bf16 = true` with autograd (bfloat16 products, every layer);
 * joint_updates_per_s_plain_critics, speedup_vs_naive_plain_critics: the real learner with
   `sac.critic_norm = false` (the paper's critics, like the naive loop's; the default
@@ -159,8 +160,9 @@ class Joint:
 # ----------------------------------------------------------------------------- measurement
 
 
-def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int, compiled: bool = True) -> dict[str, Any]:
-    """Every variant at 1 + `wingmen`; compiled=False leaves out the torch.compile ones."""
+def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int,
+                compiled: tuple[str, ...] = ("joint_compiled", "joint_compiled_bf16")) -> dict[str, Any]:
+    """Every variant at 1 + `wingmen`; `compiled` names the torch.compile ones to time (() for none)."""
     n_uavs = wingmen + 1
     joint, joint_bf16 = Joint(n_uavs, seed), Joint(n_uavs, seed, bf16=True, backward="autograd")
     joint_autograd = Joint(n_uavs, seed, backward="autograd")
@@ -178,8 +180,9 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
         "matmul_floor": products_step(products, seed),  # the update's matrix products alone
     }
     compile_s = {}
-    if compiled:  # sac.backward = "compiled": the fused update through torch.compile; with sac.bf16 its hidden products in bf16
-        for name, extra in (("joint_compiled", {}), ("joint_compiled_bf16", {"bf16": True})):
+    # sac.backward = "compiled": the fused update through torch.compile; with sac.bf16 its hidden products in bf16
+    for name, extra in (("joint_compiled", {}), ("joint_compiled_bf16", {"bf16": True})):
+        if name in compiled:
             j = Joint(n_uavs, seed, backward="compiled", **extra)
             t0 = time.perf_counter()
             j.update_only()  # the first call compiles (inductor's on-disk cache makes later processes faster)
@@ -284,6 +287,8 @@ def print_table(report: dict[str, Any]) -> None:
         f"{verdict(report['meets_speedup_target'])}"
     )
     for v, label in (("compiled", "sac.backward = 'compiled'"), ("compiled_bf16", "the same with sac.bf16 = true")):
+        if f"joint_updates_per_s_{v}" not in report:
+            continue
         at4 = report.get(f"joint_updates_per_s_{v}_4_wingmen")
         console.print(
             f"{label} (compiled in {report['compile_s']['joint_' + v]:.1f} s): {report['joint_updates_per_s_' + v]:,.1f}/s at 1+1 "
@@ -321,7 +326,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for wingmen in WINGMEN:
         progress(f"timing 1 leader + {wingmen} wingmen ...")
-        compiled = not args.quick or wingmen == 1  # --quick: the compiled variants at 1 + 1 only
+        # --quick: the float32 compiled variant at 1 + 1 only
+        compiled = ("joint_compiled",) * (wingmen == 1) if args.quick else ("joint_compiled", "joint_compiled_bf16")
         results.append(bench_swarm(wingmen, repeats=repeats, budget=budget, warmup=warmup, seed=args.seed, compiled=compiled))
     r1, r4 = results
     report = {
@@ -338,9 +344,11 @@ def main(argv: list[str] | None = None) -> int:
         "joint_updates_per_s_compiled": r1["joint_compiled"]["updates_per_s"],
         "update_only_per_s_compiled": r1["joint_compiled_update_only"]["updates_per_s"],
         "speedup_vs_naive_compiled": r1["joint_compiled"]["updates_per_s"] / r1["naive"]["updates_per_s"],
-        "joint_updates_per_s_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"],
-        "update_only_per_s_compiled_bf16": r1["joint_compiled_bf16_update_only"]["updates_per_s"],
-        "speedup_vs_naive_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"] / r1["naive"]["updates_per_s"],
+        **({
+            "joint_updates_per_s_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"],
+            "update_only_per_s_compiled_bf16": r1["joint_compiled_bf16_update_only"]["updates_per_s"],
+            "speedup_vs_naive_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"] / r1["naive"]["updates_per_s"],
+        } if "joint_compiled_bf16" in r1 else {}),
         **({
             "joint_updates_per_s_compiled_4_wingmen": r4["joint_compiled"]["updates_per_s"],
             "speedup_vs_naive_compiled_4_wingmen": r4["joint_compiled"]["updates_per_s"] / r4["naive"]["updates_per_s"],
@@ -364,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
         "meets_updates_target": bool(r1["joint"]["updates_per_s"] >= UPDATES_TARGET),
         "meets_speedup_target": bool(r1["speedup_vs_naive"] >= SPEEDUP_TARGET),
         "meets_speedup_target_4_wingmen": bool(r4["speedup_vs_naive"] >= SPEEDUP_TARGET),
-        **{f"meets_{t}_target_{v}": bool(ok) for v in ("compiled", "compiled_bf16") for t, ok in (
+        **{f"meets_{t}_target_{v}": bool(ok) for v in ("compiled", "compiled_bf16") if f"joint_{v}" in r1 for t, ok in (
             ("updates", r1[f"joint_{v}"]["updates_per_s"] >= UPDATES_TARGET),
             ("speedup", r1[f"joint_{v}"]["updates_per_s"] >= SPEEDUP_TARGET * r1["naive"]["updates_per_s"]),
         )},

@@ -12,7 +12,9 @@ run: the success rate and the failed episodes by kind, `leader_zone`, `leader_ou
 (`wingman_not_arrived`), arrived the arrival window or more before the leader
 (`wingman_early`) or after it (`wingman_late`); an episode counts once per kind it has.
 `per_wingman` gives the same five counts for each wingman slot (lists of K), `early_by_s`
-the sorted leads of the early arrivals in s.
+the sorted leads of the early arrivals in s. `unescapable_starts` counts the episodes with a
+UAV that no command could keep off a zone at the start (`escapable`), `failed_unescapable`
+those of them that failed: a failure with an escapable start is the policy's.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 
 import swarmctl.env.metrics as M
 from swarmctl.env import SwarmEnv
+from swarmctl.env.geometry import segment_distance
 from swarmctl.evaluation import chunk_plan
 from swarmctl.policy import load_policy
 from swarmctl.sweep import cell_env
@@ -32,6 +35,31 @@ from swarmctl.training import torch_threads
 
 KINDS = ("wingman_zone", "wingman_out", "wingman_not_arrived", "wingman_early", "wingman_late")
 EARLY = KINDS.index("wingman_early")
+ESCAPE_TURNS_S = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 6.0)  # s of hard turn tried before flying straight
+ESCAPE_HORIZON_S = 6.0  # s an escape must keep every rim off (a half turn takes 2.6-5.2 s)
+
+
+def escapable(env: SwarmEnv) -> np.ndarray:
+    """(n, N) bool: whether each UAV, from its state now, keeps off every zone for ESCAPE_HORIZON_S
+    s by turning at its full rate one way or the other for one of ESCAPE_TURNS_S s, decelerating
+    at its full rate throughout, then flying straight (explicit Euler at env.cfg.dt and the swept
+    zone test of the env's step, zones where they are). False: no such command clears the
+    zones; the plane's edges and the other UAVs are not considered."""
+    dt, start = env.cfg.dt, (env.pos, env.heading, env.speed)
+    zones, radius = env.obst_pos[:, None], env.obst_radius[:, None]  # (n, 1, M, 2), (n, 1, M)
+    out = np.zeros(env.heading.shape, dtype=bool)
+    for side in (1.0, -1.0):
+        for turn_s in ESCAPE_TURNS_S:
+            pos, heading, speed = (x.copy() for x in start)
+            clear = np.ones(heading.shape, dtype=bool)
+            for step in range(round(ESCAPE_HORIZON_S / dt)):
+                new = pos + (speed * dt)[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+                heading = heading + side * env.turn_max * dt * (step < round(turn_s / dt))
+                speed = np.maximum(speed - env.accel_max * dt, env.speed_min)
+                clear &= (segment_distance(pos[:, :, None] - zones, new[:, :, None] - zones) >= radius).all(axis=-1)
+                pos = new
+            out |= clear
+    return out
 
 
 def _wingman_kinds(env: SwarmEnv) -> np.ndarray:
@@ -51,10 +79,11 @@ def study(run: Path, *, wingmen: int, obstacles: int, perturb_goal: bool, episod
     pol = load_policy(run)
     cfg = cell_env(pol, wingmen, obstacles, dt=0.1, scenario=None, perturb_goal=perturb_goal, shield=shield)
     act = pol.actor_fn()
-    outcomes, kinds, leads = [], [], []
+    outcomes, kinds, leads, stuck = [], [], [], []
     for n, chunk_seed in chunk_plan(episodes, seed):
         env = SwarmEnv(cfg, pol.cfg.reward, n_envs=n, seed=chunk_seed, auto_reset=False)
         obs, outcome = env.reset(), np.full(n, -1)
+        stuck.append(~escapable(env).all(axis=1))
         while not env.done.all():
             res = env.step(act(obs))
             obs = res.next_obs
@@ -64,7 +93,7 @@ def study(run: Path, *, wingmen: int, obstacles: int, perturb_goal: bool, episod
         outcomes.append(outcome)
         kinds.append(w)
         leads.append(((env.arrive_step[:, :1] - env.arrive_step[:, 1:]) * cfg.dt)[w[..., EARLY]])
-    outcome, w = np.concatenate(outcomes), np.concatenate(kinds)
+    outcome, w, stuck = np.concatenate(outcomes), np.concatenate(kinds), np.concatenate(stuck)
     out = {"run": str(run), "wingmen": wingmen, "obstacles": obstacles, "perturb_goal": perturb_goal, "episodes": episodes,
            "seed": seed, "shield": shield, "success": float((outcome == M.SUCCESS).mean()),
            "leader_zone": int((outcome == M.LEADER_COLLISION).sum()), "leader_out": int((outcome == M.LEADER_OUT).sum()),
@@ -72,6 +101,8 @@ def study(run: Path, *, wingmen: int, obstacles: int, perturb_goal: bool, episod
     out.update({kind: int(w[..., i].any(axis=1).sum()) for i, kind in enumerate(KINDS)})
     out["per_wingman"] = {kind: w[..., i].sum(axis=0).tolist() for i, kind in enumerate(KINDS)}
     out["early_by_s"] = sorted(round(float(x), 1) for x in np.concatenate(leads))
+    out["unescapable_starts"] = int(stuck.sum())
+    out["failed_unescapable"] = int((stuck & (outcome != M.SUCCESS)).sum())
     return out
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import subprocess
 from dataclasses import replace
 
 from swarmctl.config import Config
@@ -42,3 +43,17 @@ def hand_wrap(a: float) -> float:
     while a <= -math.pi:
         a += 2.0 * math.pi
     return a
+
+
+def run_all(argvs: list[list[str]], timeout: float = 120.0) -> list[subprocess.CompletedProcess]:
+    """Run the commands side by side (each a fresh interpreter that imports torch for a few
+    seconds) and return their CompletedProcess in order, stdout and stderr as text."""
+    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for argv in argvs]
+    try:
+        outputs = [p.communicate(timeout=timeout) for p in procs]
+        return [subprocess.CompletedProcess(p.args, p.returncode, *out) for p, out in zip(procs, outputs)]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()

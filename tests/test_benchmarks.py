@@ -39,12 +39,13 @@ def test_learner_benchmark_quick_prints_json_contract():
         "speedup_vs_naive_4_wingmen", "matmul_floor_updates_per_s", "matmul_gflop_per_s",
         "joint_updates_per_s_autograd", "speedup_vs_autograd", "joint_updates_per_s_autograd_4_wingmen",
         "joint_updates_per_s_compiled", "update_only_per_s_compiled", "speedup_vs_naive_compiled",
-        "joint_updates_per_s_compiled_bf16", "speedup_vs_naive_compiled_bf16",
     )
     for key in rates:
         assert isinstance(out[key], (int, float)) and out[key] > 0, key
-    assert set(out["compile_s"]) == {"joint_compiled", "joint_compiled_bf16"} and "joint_updates_per_s_compiled_4_wingmen" not in out
-    for key in ("meets_updates_target", "meets_speedup_target", "meets_updates_target_compiled", "meets_speedup_target_compiled_bf16"):
+    # --quick compiles the float32 update at 1 + 1 only (each cold compile is 30-45 s of the suite)
+    assert set(out["compile_s"]) == {"joint_compiled"} and out["compile_s"]["joint_compiled"] > 0
+    assert not [key for key in out if "compiled_bf16" in key or key.startswith("joint_updates_per_s_compiled_4")]
+    for key in ("meets_updates_target", "meets_speedup_target", "meets_updates_target_compiled", "meets_speedup_target_compiled", "meets_speedup_target_4_wingmen"):
         assert isinstance(out[key], bool), key
     assert out["torch_threads"] >= 1 and out["batch_size"] == 128 and out["repeats"] == 2
     assert out["statistic"] == "median" and out["quick"] is True and "machine" in out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from swarmctl.cli import app
-from tests.helpers import make_env, scenario
+from tests.helpers import make_env, run_all, scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -145,6 +146,25 @@ def test_failure_study_sorts_the_failed_episodes_of_swarmctl_evals_episodes():
     assert len(r["early_by_s"]) == sum(r["per_wingman"]["wingman_early"]) and all(x >= 10.0 - 1e-6 for x in r["early_by_s"])
 
 
+def test_escapable_tells_starts_no_command_can_save_from_the_others():
+    from failure_study import escapable
+
+    env = make_env(auto_reset=False, dt=0.1)  # evaluation's step; 1 leader + 1 wingman; the zone of radius 200 m at x 6500
+    uav = lambda x, heading, speed: {"x": x, "y": 4000.0, "heading": heading, "speed": speed}  # noqa: E731
+    cases = {  # wingman start -> escapable
+        "30 m from the rim, at it, full speed": (uav(6270.0, 0.0, 500.0), False),
+        "30 m from the rim, away from it": (uav(6270.0, math.pi, 500.0), True),
+        "320 m from the rim, at it, full speed: a hard turn clears it": (uav(5980.0, 0.0, 500.0), True),
+        "120 m from the rim, at it, slow": (uav(6180.0, 0.0, 100.0), True),
+    }
+    for name, (wingman, expected) in cases.items():
+        env.reset(scenario=scenario(wingmen=[wingman]))
+        assert escapable(env).tolist() == [[True, expected]], name  # the leader starts 1.3 km off
+    coarse = make_env(auto_reset=False)  # training's 1 s step: its first second is flown straight, 500 m
+    coarse.reset(scenario=scenario(wingmen=[uav(5980.0, 0.0, 500.0)]))
+    assert escapable(coarse).tolist() == [[True, False]]
+
+
 def test_results_best_seed_picks_on_the_validation_evaluation():
     from results import best_seed
 
@@ -211,44 +231,52 @@ def test_ship_reference_keeps_a_better_shipped_run_unless_told_to_replace(tmp_pa
     assert "masac-ca: " + str(root / "masac-ca-s0") in out and shipped_from() == worse
 
 
-def _study_run(tmp_path: Path, name: str, *study: str) -> tuple[dict, dict]:
+def _study_runs(tmp_path: Path, studies: dict[str, tuple[str, ...]]) -> dict[str, tuple[dict, dict]]:
     """Two episodes of configs/shield.toml with untrained actors (no updates: learning starts
-    past the run), through scripts/shield_study.py (`study` flags) or, with none, swarmctl itself;
-    returns (episode records, replay arrays) and the study's JSON line (or {})."""
-    run = tmp_path / name
-    train = ["train", "--workers", "0", "--config", str(ROOT / "configs" / "shield.toml"), "--seed", "4",
-             "--episodes", "2", "--run", str(run), "--set", "sac.hidden=[32, 32]", "--set", "train.learning_starts=100000"]
-    cmd = [sys.executable, str(ROOT / "scripts" / "shield_study.py"), *study, *train] if study else \
-        [sys.executable, "-m", "swarmctl", *train]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout
-    with h5py.File(run / "run.h5", "r") as f:
-        n = int(f["replay"].attrs["size"])
-        data = {k: f["episodes"][k][:] for k in ("steps", "outcome", "return_leader", "return_wingmen")}
-        data |= {f"replay_{k}": f["replay"][k][:n] for k in ("action", "obs")}
-    return data, (json.loads(out.strip().splitlines()[-1]) if study else {})
+    past the run) per entry of `studies` (name -> scripts/shield_study.py flags; none: swarmctl
+    itself), run side by side; returns name -> (episode records, replay arrays) and the study's
+    JSON line (or {})."""
+    cmds = []
+    for name, study in studies.items():
+        train = ["train", "--workers", "0", "--config", str(ROOT / "configs" / "shield.toml"), "--seed", "4",
+                 "--episodes", "2", "--run", str(tmp_path / name), "--set", "sac.hidden=[32, 32]",
+                 "--set", "train.learning_starts=100000"]
+        cmds.append([sys.executable, str(ROOT / "scripts" / "shield_study.py"), *study, *train] if study else
+                    [sys.executable, "-m", "swarmctl", *train])
+    out = {}
+    for (name, study), res in zip(studies.items(), run_all(cmds, timeout=300)):
+        assert res.returncode == 0, res.stderr
+        with h5py.File(tmp_path / name / "run.h5", "r") as f:
+            n = int(f["replay"].attrs["size"])
+            data = {k: f["episodes"][k][:] for k in ("steps", "outcome", "return_leader", "return_wingmen")}
+            data |= {f"replay_{k}": f["replay"][k][:n] for k in ("action", "obs")}
+        out[name] = data, (json.loads(res.stdout.strip().splitlines()[-1]) if study else {})
+    return out
 
 
 def test_shield_study_relabels_the_flown_actions_and_turns_the_shield_off(tmp_path):
-    plain, _ = _study_run(tmp_path, "plain")
-    relabel, rl = _study_run(tmp_path, "relabel", "--relabel")
+    runs = _study_runs(tmp_path, {"plain": (), "relabel": ("--relabel",), "off": ("--relabel", "--shield-off-after", "1"),
+                                  "cost": ("--cost-after", "1", "1000"), "roles": ("--roles-after", "1", "leader")})
+    plain, _ = runs["plain"]
+    relabel, rl = runs["relabel"]
     for key in ("steps", "outcome", "return_leader", "return_wingmen", "replay_obs"):  # the same flights
         np.testing.assert_array_equal(relabel[key], plain[key])
     changed = (relabel["replay_action"] != plain["replay_action"]).any(axis=-1)  # (rows, N): commands replaced
     assert rl["relabel"] and rl["episodes"] == 2 and rl["shield_overrides"] == int(changed.sum()) > 0
     first = int(plain["steps"][0])  # rows of the first episode
-    both, off = _study_run(tmp_path, "off", "--relabel", "--shield-off-after", "1")
+    both, off = runs["off"]
     assert off["shield_off_after"] == 1
     np.testing.assert_array_equal(both["replay_action"][:first], relabel["replay_action"][:first])
     assert off["shield_overrides"] == int(changed[:first].sum())  # none relabelled once the shield is off
     assert both["steps"][0] == plain["steps"][0]
-    priced, cost = _study_run(tmp_path, "cost", "--cost-after", "1", "1000")  # the same flights, a price from episode 2
+    priced, cost = runs["cost"]  # the same flights, a price from episode 2
     assert cost["cost_after"] == 1 and cost["cost"] == 1000.0
     np.testing.assert_array_equal(priced["replay_obs"], plain["replay_obs"])
     for role in ("return_leader", "return_wingmen"):
         assert priced[role][0] == plain[role][0]  # no price in episode 1
     paid = (plain["return_leader"][1] - priced["return_leader"][1] + plain["return_wingmen"][1] - priced["return_wingmen"][1]) / 1000.0
     assert abs(paid - round(paid)) < 0.01 and 0 < round(paid) <= cost["shield_overrides"]  # 1000 per overridden UAV-step
-    lead, roles = _study_run(tmp_path, "roles", "--roles-after", "1", "leader")  # episode 2: the wingmen unshielded
+    lead, roles = runs["roles"]  # episode 2: the wingmen unshielded
     assert roles["roles_after"] == 1 and roles["roles"] == "leader"
     np.testing.assert_array_equal(lead["replay_action"][:first], plain["replay_action"][:first])
     assert lead["steps"][0] == plain["steps"][0] and lead["return_wingmen"][0] == plain["return_wingmen"][0]
@@ -265,15 +293,14 @@ def test_shield_teacher_collects_every_override_and_steps_the_actors(tmp_path):
         updates = int(f["episodes"]["steps"][:].sum()) - 50 + 1  # one update per env step once 50 rows are in
     assert out["episodes"] == 2 and sum(out["overridden_rows"]) == out["shield_overrides"] > 0
     assert 0 < out["supervised_steps"] <= updates and all(np.isfinite(out["loss_last_1000"]))
-    for args in (["--lr-scale", "0", "train"], ["--batch", "x", "train"], ["--min-rows", "2", "eval"], ["train", "--workers", "2"]):
-        bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "shield_teacher.py"), *args], capture_output=True, text=True, timeout=60)
-        assert bad.returncode == 2 and bad.stderr.startswith("error: ") and len(bad.stderr.strip().splitlines()) == 1
+    bad_args = (["--lr-scale", "0", "train"], ["--batch", "x", "train"], ["--min-rows", "2", "eval"], ["train", "--workers", "2"])
+    for bad in run_all([[sys.executable, str(ROOT / "scripts" / "shield_teacher.py"), *args] for args in bad_args]):
+        assert bad.returncode == 2 and bad.stderr.startswith("error: ") and len(bad.stderr.strip().splitlines()) == 1, bad.args
 
 
 def test_shield_study_refuses_what_it_cannot_patch():
-    for args in (["--relabel", "train", "--workers", "2"], ["--relabel", "train", "--workers=1"], ["--relabel", "eval"],
-                 ["--shield-off-after", "0", "train"], ["--cost-after", "5", "x", "train"],
-                 ["--roles-after", "5", "pilots", "train"], ["--roles-after", "5"], ["train"]):
-        res = subprocess.run([sys.executable, str(ROOT / "scripts" / "shield_study.py"), *args],
-                             capture_output=True, text=True, timeout=60)
-        assert res.returncode == 2 and res.stderr.startswith("error: ") and len(res.stderr.strip().splitlines()) == 1
+    bad_args = (["--relabel", "train", "--workers", "2"], ["--relabel", "train", "--workers=1"], ["--relabel", "eval"],
+                ["--shield-off-after", "0", "train"], ["--cost-after", "5", "x", "train"],
+                ["--roles-after", "5", "pilots", "train"], ["--roles-after", "5"], ["train"])
+    for res in run_all([[sys.executable, str(ROOT / "scripts" / "shield_study.py"), *args] for args in bad_args]):
+        assert res.returncode == 2 and res.stderr.startswith("error: ") and len(res.stderr.strip().splitlines()) == 1, res.args
