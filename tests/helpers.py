@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import subprocess
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 from swarmctl.config import Config
@@ -46,14 +48,10 @@ def hand_wrap(a: float) -> float:
 
 
 def run_all(argvs: list[list[str]], timeout: float = 120.0) -> list[subprocess.CompletedProcess]:
-    """Run the commands side by side (each a fresh interpreter that imports torch for a few
-    seconds) and return their CompletedProcess in order, stdout and stderr as text."""
-    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for argv in argvs]
-    try:
-        outputs = [p.communicate(timeout=timeout) for p in procs]
-        return [subprocess.CompletedProcess(p.args, p.returncode, *out) for p, out in zip(procs, outputs)]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+    """Run the commands, as many at a time as this process may use cores (each a fresh
+    interpreter that imports torch for a few seconds, with one torch thread), and return their
+    CompletedProcess in order, stdout and stderr as text."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    run = lambda argv: subprocess.run(argv, capture_output=True, text=True, timeout=timeout, env=env)  # noqa: E731
+    with ThreadPoolExecutor(max_workers=len(os.sched_getaffinity(0))) as pool:
+        return list(pool.map(run, argvs))
