@@ -160,8 +160,12 @@ class Joint:
 # ----------------------------------------------------------------------------- measurement
 
 
+# sac.backward = "compiled": the fused update through torch.compile; with sac.bf16 its hidden products in bf16
+COMPILED = {"joint_compiled": {}, "joint_compiled_bf16": {"bf16": True}}  # variant -> Joint options
+
+
 def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, seed: int,
-                compiled: tuple[str, ...] = ("joint_compiled", "joint_compiled_bf16")) -> dict[str, Any]:
+                compiled: tuple[str, ...] = tuple(COMPILED)) -> dict[str, Any]:
     """Every variant at 1 + `wingmen`; `compiled` names the torch.compile ones to time (() for none)."""
     n_uavs = wingmen + 1
     joint, joint_bf16 = Joint(n_uavs, seed), Joint(n_uavs, seed, bf16=True, backward="autograd")
@@ -180,14 +184,12 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
         "matmul_floor": products_step(products, seed),  # the update's matrix products alone
     }
     compile_s = {}
-    # sac.backward = "compiled": the fused update through torch.compile; with sac.bf16 its hidden products in bf16
-    for name, extra in (("joint_compiled", {}), ("joint_compiled_bf16", {"bf16": True})):
-        if name in compiled:
-            j = Joint(n_uavs, seed, backward="compiled", **extra)
-            t0 = time.perf_counter()
-            j.update_only()  # the first call compiles (inductor's on-disk cache makes later processes faster)
-            compile_s[name] = time.perf_counter() - t0
-            variants[name], variants[name + "_update_only"] = j.full, j.update_only
+    for name in compiled:
+        j = Joint(n_uavs, seed, backward="compiled", **COMPILED[name])
+        t0 = time.perf_counter()
+        j.update_only()  # the first call compiles (inductor's on-disk cache makes later processes faster)
+        compile_s[name] = time.perf_counter() - t0
+        variants[name], variants[name + "_update_only"] = j.full, j.update_only
     for step in variants.values():  # warm-up: allocator, optimiser state, thread pool
         time_boxed(step)(warmup)
 
@@ -326,8 +328,10 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for wingmen in WINGMEN:
         progress(f"timing 1 leader + {wingmen} wingmen ...")
-        # --quick: the float32 compiled variant at 1 + 1 only
-        compiled = ("joint_compiled",) * (wingmen == 1) if args.quick else ("joint_compiled", "joint_compiled_bf16")
+        if not args.quick:
+            compiled = tuple(COMPILED)
+        else:  # the float32 compiled variant at 1 + 1 only
+            compiled = ("joint_compiled",) if wingmen == 1 else ()
         results.append(bench_swarm(wingmen, repeats=repeats, budget=budget, warmup=warmup, seed=args.seed, compiled=compiled))
     r1, r4 = results
     report = {
