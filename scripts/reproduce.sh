@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (a day on a 2-core machine: 15 groups x 5 seeds, some MADDPG runs fly to the timeouts)
+#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 23 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #   FORMATION_BOUND=0 scripts/reproduce.sh  # without the formation-keeping bound (step 4)
@@ -72,7 +72,8 @@ for seed in $SEEDS; do
          "masac-ca+-floor1 masac-ca+ $seed --wingmen 2 $AG $F1" "masac-ca+-s8 masac-ca+ $seed --wingmen 2 $S8 $AG $F1"
          "masac-ca-shield masac-ca $seed --config configs/shield.toml"  # the geofence shield (not in the paper), session 25
          "masac-ca-plan masac-ca $seed --config configs/planner.toml"  # a planner's heading in the observation (not in the paper), sessions 30-34; 3 wingmen, early wingmen wait
-         "masac-ca-plan-ttc masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc")  # and its time to a zone ahead (session 34; ships as masac-ca-plan)
+         "masac-ca-plan-ttc masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc"  # and its time to a zone ahead (session 34)
+         "masac-ca-plan-1200 masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400")  # trained 1200 episodes (session 35; ships as masac-ca-plan since session 36)
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"
@@ -91,6 +92,8 @@ for run in "$OUT"/*/; do
   swarmctl eval --run "$run" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label sweep --json > /dev/null
   # the seed to ship is picked on these (session 15), so the reported rows above stay unbiased
   swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation --json > /dev/null
+  # and the robustness test's rows on it (session 36): the pick's score is the mean MSR over all seven rows
+  swarmctl eval --run "$run" --wingmen 1,3 --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation-robust --json > /dev/null
 done
 
 # 3. Tables, figures, reference runs.

@@ -7,9 +7,10 @@ evaluations `table4` (1..5 wingmen), `robust` (10 obstacles, perturbed goal), `r
 same with the geofence shield, 1 and 3 wingmen) and `sweep`
 (1..10 obstacles), and prints per algorithm the mean and standard deviation across seeds
 of MSR, FKR, J_T, J_S, J_C, J_CN and J_A, the wall time of each training, and the seed
-with the best mean MSR over the rows of its `validation` evaluation (1..5 wingmen on eval
-seed 9001; Table 4's rows for groups evaluated before session 15), the one shipped as
-runs/reference/<algo>.
+with the best mean MSR over the rows of its validation evaluations on eval seed 9001
+(`validation`: 1..5 wingmen, 1 zone; with `validation-robust`, the robustness test with 1 and
+3 wingmen, where every run of the group has it, session 36; Table 4's rows for groups
+evaluated before session 15), the one shipped as runs/reference/<algo>.
 """
 
 from __future__ import annotations
@@ -72,21 +73,36 @@ def fmt(stat, scale: float) -> str:
     return f"{mean * scale:.1f} ± {std * scale:.1f}" if n > 1 else f"{mean * scale:.1f}"
 
 
-def run_score(evals: dict, label: str) -> tuple[float, float] | None:
-    """(mean MSR, mean FKR) over the cells of a run's evaluation `label`, or None if it has none."""
-    ev = evals.get(label)
-    if not ev:
+VALIDATION = ("validation", "validation-robust")  # eval seed 9001: Table 4's rows, the robustness test's (session 36)
+
+
+def run_score(evals: dict, label: str | tuple[str, ...]) -> tuple[float, float] | None:
+    """(mean MSR, mean FKR), fractions, over the cells of a run's evaluation(s) `label` (one
+    label or several, pooled cell by cell), or None if it lacks any of them."""
+    labels = (label,) if isinstance(label, str) else tuple(label)
+    if not labels or not all(evals.get(lb) for lb in labels):
         return None
-    return float(np.mean([c["msr"] for c in ev["cells"]])), float(np.mean([c["fkr"] for c in ev["cells"]]))
+    cells = [c for lb in labels for c in evals[lb]["cells"]]
+    return float(np.mean([c["msr"] for c in cells])), float(np.mean([c["fkr"] for c in cells]))
+
+
+def validation_labels(evals_of_runs: list[dict]) -> tuple[str, ...]:
+    """The validation evaluations every run given carries: both of VALIDATION, `validation`
+    alone, or () (then groups fall back to Table 4)."""
+    for labels in (VALIDATION, VALIDATION[:1]):
+        if evals_of_runs and all(all(ev.get(lb) for lb in labels) for ev in evals_of_runs):
+            return labels
+    return ()
 
 
 def best_seed(runs: dict) -> int | None:
-    """The seed whose rows of its `validation` evaluation (eval seed 9001, never reported) have
-    the highest mean MSR (ties: higher mean FKR), or, for a group with no validation
-    evaluations, of its Table 4 rows. Picking on the validation seed keeps the picked run's
-    Table 4 (seed 2026) an honest estimate of what the pick flies."""
-    label = "validation" if runs and all(r["evals"].get("validation") for r in runs.values()) else "table4"
-    scored = [(*score, -seed, seed) for seed, r in runs.items() if (score := run_score(r["evals"], label))]
+    """The seed whose rows of its validation evaluations (eval seed 9001, never reported; the
+    robustness rows too where every run of the group has them) have the highest mean MSR
+    (ties: higher mean FKR), or, for a group with no validation evaluations, of its Table 4
+    rows. Picking on the validation seed keeps the picked run's Table 4 and robustness rows
+    (seed 2026) an honest estimate of what the pick flies."""
+    labels = validation_labels([r["evals"] for r in runs.values()]) or ("table4",)
+    scored = [(*score, -seed, seed) for seed, r in runs.items() if (score := run_score(r["evals"], labels))]
     return max(scored)[-1] if scored else None
 
 
@@ -117,7 +133,7 @@ def markdown(data: dict) -> str:
         for seed, r in sorted(runs.items()):
             sl = "-" if r["success_last_100"] is None else f"{r['success_last_100']:.0%}"
             lines.append(f"| {algo} | {seed} | {r['episodes']} | {sl} | {r['wall_time']:.0f} |")
-    lines += ["", "Best seed per algorithm (mean MSR of its validation evaluation, eval seed 9001; of Table 4 where a group has none): " + ", ".join(f"{a}: {best_seed(r)}" for a, r in data.items()), ""]
+    lines += ["", "Best seed per algorithm (mean MSR of its validation evaluations, eval seed 9001, with the robustness rows where the group has them; of Table 4 where a group has none): " + ", ".join(f"{a}: {best_seed(r)}" for a, r in data.items()), ""]
     return "\n".join(lines)
 
 

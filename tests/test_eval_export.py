@@ -330,9 +330,25 @@ def test_pick_ranks_runs_on_the_validation_seed_and_copies_the_best(run_dir, tmp
     assert np.array_equal(load_policy(dest).act(obs), load_policy(best).act(obs))
 
 
+def test_pick_robust_adds_the_robustness_rows_to_the_score(run_dir):
+    result = cli("pick", str(run_dir), "--wingmen", "1", "--robust", "1,2", "--episodes", "4", "--label", "val2", "--json")
+    assert result.exit_code == 0, result.output
+    (r,) = json.loads(result.stdout.strip().splitlines()[-1])
+    assert r["robust_wingmen"] == [1, 2] and len(r["robust_msr"]) == 2
+    assert abs(r["score"] - np.mean(r["msr"] + r["robust_msr"])) < 1e-12
+    # the rows are `swarmctl eval`'s robustness test on the validation seed, stored as <label>-robust
+    check = eval_json("--run", str(run_dir), "--wingmen", "1,2", "--obstacles", "10", "--perturb-goal", "--episodes", "4",
+                      "--seed", "9001", "--no-save")
+    assert [c["msr"] for c in check] == r["robust_msr"] and [c["obstacles"] for c in check] == [10, 10]
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        attrs = f["eval/val2-robust"].attrs
+        assert attrs["seed"] == 9001 and bool(attrs["perturb_goal"]) and not bool(f["eval/val2"].attrs["perturb_goal"])
+
+
 @pytest.mark.parametrize("args,needle", [
     (("--episodes", "0"), "--episodes"),
     (("--wingmen", "0"), "--wingmen"),
+    (("--robust", "0"), "--robust"),
     (("--label", "a/b"), "--label"),
     (("--copy", "{run}"), "already exists"),
     (("{run}",), "given twice"),

@@ -165,20 +165,51 @@ def test_escapable_tells_starts_no_command_can_save_from_the_others():
     assert escapable(coarse).tolist() == [[True, False]]
 
 
+def stored(**rows) -> dict:
+    """Evaluations as scripts/results.py reads them: label (a keyword, _ for -) -> cells with
+    these MSR fractions (FKR 0.1)."""
+    return {label.replace("_", "-"): {"cells": [{"msr": m, "fkr": 0.1} for m in msr]} for label, msr in rows.items() if msr is not None}
+
+
 def test_results_best_seed_picks_on_the_validation_evaluation():
     from results import best_seed
 
     def run(table4, validation=None):
-        evals = {"table4": {"cells": [{"msr": m, "fkr": 0.0} for m in table4]}}
-        if validation is not None:
-            evals["validation"] = {"cells": [{"msr": m, "fkr": 0.0} for m in validation]}
-        return {"evals": evals}
+        return {"evals": stored(table4=table4, validation=validation)}
 
     # seed 1 is best on the reported seed, seed 0 on the validation seed: the pick is seed 0
     assert best_seed({0: run([0.90, 0.90], [0.97, 0.95]), 1: run([0.99, 0.98], [0.93, 0.94])}) == 0
     # a group without validation evaluations everywhere falls back to Table 4
     assert best_seed({0: run([0.90, 0.90], [0.97, 0.95]), 1: run([0.99, 0.98])}) == 1
     assert best_seed({}) is None
+
+
+def test_results_best_seed_counts_the_robustness_rows_where_every_run_has_them():
+    from results import best_seed, run_score
+
+    def run(validation, robust=None):
+        return {"evals": stored(validation=validation, validation_robust=robust)}
+
+    # both saturate Table 4's rows; seed 1 flies the zones better: it is the pick
+    tied = {0: run([1.0, 1.0], [0.96, 0.89]), 1: run([1.0, 1.0], [1.0, 0.98])}
+    assert best_seed(tied) == 1
+    assert run_score(tied[1]["evals"], ("validation", "validation-robust")) == (np.mean([1.0, 1.0, 1.0, 0.98]), 0.1)
+    # Table 4's rows decide where one run lacks the robustness rows (seed 0 wins the tie-break)
+    assert best_seed({0: run([1.0, 1.0], [0.5, 0.5]), 1: run([1.0, 1.0])}) == 0
+    assert best_seed({0: run([0.98, 1.0], [1.0, 1.0]), 1: run([1.0, 1.0])}) == 1
+    assert run_score(tied[0]["evals"], ("validation", "missing")) is None
+
+
+def test_ship_reference_compares_runs_on_the_validation_rows_both_carry():
+    from ship_reference import compare
+
+    new, shipped = stored(validation=[1.0, 1.0], validation_robust=[1.0, 0.98]), stored(validation=[1.0, 0.99], validation_robust=[0.99, 0.95])
+    mine, theirs, labels = compare(new, shipped)
+    assert labels == ("validation", "validation-robust") and mine > theirs and mine[0] == np.mean([1.0, 1.0, 1.0, 0.98])
+    # a shipped run without robustness rows is compared on Table 4's rows alone
+    mine, theirs, labels = compare(new, stored(validation=[1.0, 1.0]))
+    assert labels == ("validation",) and mine == theirs
+    assert compare(new, {}) == (None, None, ())
 
 
 @pytest.mark.parametrize("combine", ["mean", "median"])
