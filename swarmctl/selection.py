@@ -88,17 +88,17 @@ def rank_runs(runs: list[Path], *, seed: int = VALIDATION_SEED, wingmen: list[in
             check_writable(run)
     ranked = []
     for run, pol in zip(runs, policies):
-        attrs = eval_attrs(pol, checkpoint="latest", dt=dt, seed=seed, episodes=episodes)
-        results = evaluate_grid(pol, [(k, 1) for k in wingmen], episodes=episodes, seed=seed, dt=dt, keep=0)
+        table4 = evaluate_grid(pol, [(k, 1) for k in wingmen], episodes=episodes, seed=seed, dt=dt, keep=0)
         rob = evaluate_grid(pol, [(k, ROBUST_ZONES) for k in robust], episodes=episodes, seed=seed, dt=dt, perturb_goal=True, keep=0)
         if label is not None:
-            save_eval(run / "run.h5", label, results, attrs)
+            attrs = eval_attrs(pol, checkpoint="latest", dt=dt, seed=seed, episodes=episodes)
+            save_eval(run / "run.h5", label, table4, attrs)
             if robust:
-                save_eval(run / "run.h5", f"{label}-robust", rob,
-                          eval_attrs(pol, checkpoint="latest", dt=dt, seed=seed, episodes=episodes, perturb_goal=True))
-        summaries, rob_sums = [r.summary() for r in results], [r.summary() for r in rob]
-        r = Ranked(run, pol.algo, pol.episodes_trained, tuple(wingmen), tuple(s["msr"] for s in summaries),
-                   tuple(s["fkr"] for s in summaries), tuple(robust), tuple(s["msr"] for s in rob_sums), tuple(s["fkr"] for s in rob_sums))
+                save_eval(run / "run.h5", f"{label}-robust", rob, {**attrs, "perturb_goal": True})
+        t4, rb = [c.summary() for c in table4], [c.summary() for c in rob]
+        r = Ranked(run, pol.algo, pol.episodes_trained, tuple(wingmen),
+                   msr=tuple(s["msr"] for s in t4), fkr=tuple(s["fkr"] for s in t4),
+                   robust_wingmen=tuple(robust), robust_msr=tuple(s["msr"] for s in rb), robust_fkr=tuple(s["fkr"] for s in rb))
         ranked.append(r)
         if on_run is not None:
             on_run(r)
