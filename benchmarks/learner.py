@@ -52,6 +52,8 @@ paused inside the timed runs (as `timeit` does). torch uses `--threads` intra-op
   few seconds from inductor's on-disk cache); meets_*_target_compiled(_bf16): the targets for
   them. `--quick` times the float32 compiled variant at 1+1 only (no `_compiled_bf16` keys and
   no compiled `_4_wingmen` keys: each cold compile costs about 30-45 s of a smoke test);
+  `--no-compile` times none of them (no `_compiled` keys, compile_s empty; the test suite's
+  contract check, whose one compile tests/test_fused_update.py already pays);
 * joint_updates_per_s_bf16: `sac.bf16 = true` with autograd (bfloat16 products, every layer);
 * joint_updates_per_s_plain_critics, speedup_vs_naive_plain_critics: the real learner with
   `sac.critic_norm = false` (the paper's critics, like the naive loop's; the default
@@ -310,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per measurement (default 5; quick 2)")
     parser.add_argument("--budget", type=float, default=None, help="seconds per timed run (default 2; quick 0.3)")
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: usable cores)")
+    parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile variants (about 30 s each, cold)")
     args = parser.parse_args(argv)
     repeats = args.repeats if args.repeats is not None else (2 if args.quick else 5)
     budget = args.budget if args.budget is not None else (0.3 if args.quick else 2.0)
@@ -328,7 +331,9 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for wingmen in WINGMEN:
         progress(f"timing 1 leader + {wingmen} wingmen ...")
-        if not args.quick:
+        if args.no_compile:
+            compiled = ()
+        elif not args.quick:
             compiled = tuple(COMPILED)
         else:  # the float32 compiled variant at 1 + 1 only
             compiled = ("joint_compiled",) if wingmen == 1 else ()
@@ -345,9 +350,11 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_vs_autograd": r1["joint"]["updates_per_s"] / r1["joint_autograd"]["updates_per_s"],
         "joint_updates_per_s_autograd_4_wingmen": r4["joint_autograd"]["updates_per_s"],
         "backward": SacConfig().backward,
-        "joint_updates_per_s_compiled": r1["joint_compiled"]["updates_per_s"],
-        "update_only_per_s_compiled": r1["joint_compiled_update_only"]["updates_per_s"],
-        "speedup_vs_naive_compiled": r1["joint_compiled"]["updates_per_s"] / r1["naive"]["updates_per_s"],
+        **({
+            "joint_updates_per_s_compiled": r1["joint_compiled"]["updates_per_s"],
+            "update_only_per_s_compiled": r1["joint_compiled_update_only"]["updates_per_s"],
+            "speedup_vs_naive_compiled": r1["joint_compiled"]["updates_per_s"] / r1["naive"]["updates_per_s"],
+        } if "joint_compiled" in r1 else {}),
         **({
             "joint_updates_per_s_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"],
             "update_only_per_s_compiled_bf16": r1["joint_compiled_bf16_update_only"]["updates_per_s"],

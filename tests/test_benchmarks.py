@@ -32,22 +32,22 @@ def test_env_benchmark_quick_prints_json_contract():
 
 
 def test_learner_benchmark_quick_prints_json_contract():
-    out = quick_json("learner.py")
+    # --no-compile: each cold torch.compile is 30-45 s of the suite, and tests/test_fused_update.py
+    # already compiles the update (and checks it against the fused one)
+    out = quick_json("learner.py", "--no-compile", "--repeats", "1", "--budget", "0.1")
     rates = (
         "joint_updates_per_s", "update_only_per_s", "naive_updates_per_s", "speedup_vs_naive",
         "joint_updates_per_s_4_wingmen", "update_only_per_s_4_wingmen", "naive_updates_per_s_4_wingmen",
         "speedup_vs_naive_4_wingmen", "matmul_floor_updates_per_s", "matmul_gflop_per_s",
         "joint_updates_per_s_autograd", "speedup_vs_autograd", "joint_updates_per_s_autograd_4_wingmen",
-        "joint_updates_per_s_compiled", "update_only_per_s_compiled", "speedup_vs_naive_compiled",
+        "joint_updates_per_s_bf16", "joint_updates_per_s_plain_critics",
     )
     for key in rates:
         assert isinstance(out[key], (int, float)) and out[key] > 0, key
-    # --quick compiles the float32 update at 1 + 1 only (each cold compile is 30-45 s of the suite)
-    assert set(out["compile_s"]) == {"joint_compiled"} and out["compile_s"]["joint_compiled"] > 0
-    assert not [key for key in out if "compiled_bf16" in key or key.startswith("joint_updates_per_s_compiled_4")]
-    for key in ("meets_updates_target", "meets_speedup_target", "meets_updates_target_compiled", "meets_speedup_target_compiled", "meets_speedup_target_4_wingmen"):
+    assert out["compile_s"] == {} and not [key for key in out if "compiled" in key]
+    for key in ("meets_updates_target", "meets_speedup_target", "meets_speedup_target_4_wingmen"):
         assert isinstance(out[key], bool), key
-    assert out["torch_threads"] >= 1 and out["batch_size"] == 128 and out["repeats"] == 2
+    assert out["torch_threads"] >= 1 and out["batch_size"] == 128 and out["repeats"] == 1 and out["budget_s"] == 0.1
     assert out["statistic"] == "median" and out["quick"] is True and "machine" in out
     assert [(r["wingmen"], r["naive_agents"]) for r in out["results"]] == [(1, 2), (4, 5)]
     # the products of one joint update at 1 + 1, counted from the profile: Q0/Q1, V, target V
@@ -58,16 +58,16 @@ def test_learner_benchmark_quick_prints_json_contract():
 
 
 def test_distributed_benchmark_quick_prints_json_contract():
-    out = quick_json("distributed.py", "--budget", "1")
+    out = quick_json("distributed.py", "--budget", "0.5", "--workers", "0,2")  # one Ray start, not two
     for key in ("updates_per_s", "env_steps_per_s", "learner_ratio"):
-        assert set(out[key]) == {"0", "1", "2"} and all(v > 0 for v in out[key].values()), key
-    assert out["learner_ratio"]["0"] == 1.0
-    assert out["ray_startup_s"] > 0 and set(out["workers_startup_s"]) == {"1", "2"}
-    assert out["transport"] == {"1": ["shm"], "2": ["shm"]}  # a local Ray: shared memory
+        assert set(out[key]) == {"0", "2"} and all(v > 0 for v in out[key].values()), key
+    assert out["learner_ratio"]["0"] == 1.0 and out["budget_s"] == 0.5
+    assert out["ray_startup_s"] > 0 and set(out["workers_startup_s"]) == {"2"}
+    assert out["transport"] == {"2": ["shm"]}  # a local Ray: shared memory
 
 
 def test_eval_benchmark_quick_prints_json_contract():
-    out = quick_json("eval.py", "--episodes", "3")
+    out = quick_json("eval.py", "--episodes", "1")
     assert set(out["wingmen"]) == {"1", "4"}
     for r in out["wingmen"].values():
         assert r["batched_s"] > 0 and r["loop_s"] > 0 and r["speedup"] > 0

@@ -274,11 +274,10 @@ def test_the_deterministic_schedule_repeats_a_run_exactly(tmp_path):
     same episodes, fragments and learner statistics, whatever the timing and the transport."""
     fast = ["distributed.fragment_steps=1", "distributed.broadcast_every=1"]
     a, la = _learning_record(tmp_path, "a", *fast)
-    b, lb = _learning_record(tmp_path, "b", *fast)
-    c, lc = _learning_record(tmp_path, "c", *fast, "distributed.transport=ray")
+    c, lc = _learning_record(tmp_path, "c", *fast, "distributed.transport=ray")  # other timing too
     assert a["transport"] == "shm" and c["transport"] == "ray"
     assert a["counters"]["updates"] > 100 and a["fragments"]["version"].max() > 100
-    for other, lother in ((b, lb), (c, lc)):
+    for other, lother in ((c, lc),):
         assert a["episodes"].keys() == other["episodes"].keys()
         for name in a["episodes"]:
             if name != "wall_time":

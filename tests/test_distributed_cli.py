@@ -17,6 +17,7 @@ import pytest
 
 from swarmctl.store.checkpoints import load_checkpoint
 from swarmctl.store.runfile import RunFile
+from tests.helpers import run_all
 
 pytest.importorskip("ray")
 
@@ -55,13 +56,18 @@ def assert_one_line_error(result, needle: str) -> None:
 
 def test_bad_worker_flags_are_one_line_errors_and_touch_nothing(tmp_path):
     run = tmp_path / "run"
-    assert_one_line_error(swarmctl("--workers", "-1", "--run", str(run)), "--workers")
-    assert_one_line_error(swarmctl("--workers", "2", "--cpus-per-worker", "0", "--run", str(run)), "--cpus-per-worker")
-    assert_one_line_error(swarmctl("--workers", "0", "--address", "auto", "--run", str(run)), "--address")
-    t0 = time.perf_counter()
     port = free_port()  # nobody listens there
-    assert_one_line_error(swarmctl("--workers", "2", "--address", f"127.0.0.1:{port}", "--run", str(run), timeout=60), "nobody listens")
-    assert_one_line_error(swarmctl("--workers", "2", "--address", "no-port-here", "--run", str(run), timeout=60), "--address")
+    flags = [
+        (("--workers", "-1"), "--workers"),
+        (("--workers", "2", "--cpus-per-worker", "0"), "--cpus-per-worker"),
+        (("--workers", "0", "--address", "auto"), "--address"),
+        (("--workers", "2", "--address", f"127.0.0.1:{port}"), "nobody listens"),
+        (("--workers", "2", "--address", "no-port-here"), "--address"),
+    ]
+    t0 = time.perf_counter()
+    results = run_all([[sys.executable, "-m", "swarmctl", "train", *args, "--run", str(run)] for args, _ in flags], timeout=60)
+    for result, (_, needle) in zip(results, flags, strict=True):
+        assert_one_line_error(result, needle)
     assert time.perf_counter() - t0 < 60  # bounded, no hang
     assert not run.exists()
 
@@ -115,8 +121,11 @@ def test_address_joins_a_ray_start_head_cluster(tmp_path):
         stop_cluster(temp_dir)
 
 
-def _start_and_wait(run: Path, episodes: int, at_least: int) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "swarmctl", "train", "--workers", "2", "--episodes", str(episodes), "--run", str(run), *SETS]
+def _start_and_wait(run: Path, at_least: int, *, resume: bool = False) -> subprocess.Popen:
+    """`swarmctl train --workers 2` of 400 episodes (or `--resume` of `run`) in the background,
+    returned once its latest checkpoint holds `at_least` episodes."""
+    cmd = [sys.executable, "-m", "swarmctl", "train", "--workers", "2", "--run", str(run)]
+    cmd += ["--resume"] if resume else ["--episodes", "400", *SETS]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV)
     ck = run / "checkpoints" / "latest.pt"
     deadline = time.time() + 240
@@ -132,9 +141,11 @@ def _start_and_wait(run: Path, episodes: int, at_least: int) -> subprocess.Popen
     return proc
 
 
-def test_sigint_stops_cleanly_and_resume_finishes(tmp_path):
+def test_sigint_stops_cleanly_a_killed_driver_resumes_and_every_episode_is_kept_once(tmp_path):
+    """SIGINT: exit 130, a readable run and a checkpoint at its last episode; the resumed run's
+    driver then dies by SIGKILL mid-run, and the next --resume finishes with none lost or twice."""
     run = tmp_path / "run"
-    proc = _start_and_wait(run, 400, at_least=3)
+    proc = _start_and_wait(run, at_least=3)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err[-2000:]
@@ -142,17 +153,13 @@ def test_sigint_stops_cleanly_and_resume_finishes(tmp_path):
     done = episodes_of(run)
     n = len(done["episode"])
     assert 3 <= n < 400 and load_checkpoint(run / "checkpoints" / "latest.pt")["counters"]["episodes"] == n
-    result = swarmctl("--resume", "--run", str(run), "--workers", "2", "--episodes", str(n + 3))
-    assert result.returncode == 0, result.stderr[-2000:]
-    np.testing.assert_array_equal(episodes_of(run)["episode"], np.arange(n + 3))
+    np.testing.assert_array_equal(done["episode"], np.arange(n))
 
-
-def test_killed_learner_resumes_with_every_episode_once(tmp_path):
-    run = tmp_path / "run"
-    proc = _start_and_wait(run, 400, at_least=4)
+    proc = _start_and_wait(run, at_least=n + 2, resume=True)  # continues to the run's 400
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
     ck = load_checkpoint(run / "checkpoints" / "latest.pt")["counters"]
+    assert ck["episodes"] >= n + 2
     result = swarmctl("--resume", "--run", str(run), "--workers", "2", "--episodes", str(ck["episodes"] + 3))
     assert result.returncode == 0, result.stderr[-2000:]
     eps = episodes_of(run)

@@ -104,13 +104,14 @@ def test_evaluations_stored_without_failure_counts_get_them_from_their_records(r
         assert load_evals(f)["old"]["cells"] == out
 
 
-def test_eval_is_deterministic_and_the_same_on_ray_workers(run_dir):
-    args = ("--run", str(run_dir), "--episodes", "60", "--obstacles", "2", "--dt", "0.5", "--label", "w")
+def test_eval_is_the_same_on_ray_workers(run_dir):
+    """One Ray start: a grid with the shield on (the workers fly it too); the workers' plain
+    evaluation is checked against in-process in tests/test_distributed.py, and in-process
+    repeats in test_eval_no_save_leaves_the_run_untouched_and_gives_the_same_numbers."""
+    args = ("--run", str(run_dir), "--episodes", "30", "--obstacles", "2,8", "--dt", "0.5", "--shield", "2", "--label", "ws")
     here = eval_json(*args)
-    assert eval_json(*args) == here
+    assert [c["obstacles"] for c in here] == [2, 8]
     assert eval_json(*args, "--workers", "2") == here
-    shielded = ("--run", str(run_dir), "--episodes", "60", "--obstacles", "8", "--dt", "0.5", "--shield", "2", "--label", "ws")
-    assert eval_json(*shielded, "--workers", "2") == eval_json(*shielded)  # the workers fly the shield too
 
 
 def test_eval_no_save_leaves_the_run_untouched_and_gives_the_same_numbers(run_dir, tmp_path):
