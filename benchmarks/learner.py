@@ -237,6 +237,20 @@ def bench_swarm(wingmen: int, *, repeats: int, budget: float, warmup: float, see
 # ----------------------------------------------------------------------------- report
 
 
+def compiled_keys(r1: dict[str, Any], r4: dict[str, Any]) -> dict[str, float]:
+    """The report's keys for the torch.compile variants timed at 1+1 (`r1`) and 1+4 (`r4`)."""
+    out: dict[str, float] = {}
+    for v in ("compiled", "compiled_bf16"):
+        if f"joint_{v}" in r1:
+            rate = r1[f"joint_{v}"]["updates_per_s"]
+            out |= {f"joint_updates_per_s_{v}": rate, f"update_only_per_s_{v}": r1[f"joint_{v}_update_only"]["updates_per_s"],
+                    f"speedup_vs_naive_{v}": rate / r1["naive"]["updates_per_s"]}
+        if f"joint_{v}" in r4:
+            rate = r4[f"joint_{v}"]["updates_per_s"]
+            out |= {f"joint_updates_per_s_{v}_4_wingmen": rate, f"speedup_vs_naive_{v}_4_wingmen": rate / r4["naive"]["updates_per_s"]}
+    return out
+
+
 def machine_info() -> dict[str, Any]:
     return {**base_machine_info(), "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
             "mkldnn": bool(torch.backends.mkldnn.is_available()), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
@@ -274,13 +288,11 @@ def print_table(report: dict[str, Any]) -> None:
             f"alone they run {r['matmul_floor']['updates_per_s']:,.1f} times/s ({r['matmul_gflop_per_s']:.0f} GFLOP/s), "
             f"{100 * r['matmul_share']:.0f} % of an update's time"
         )
-
     console.print(
         f"1+1: sac.backward = {report['backward']!r} {report['joint_updates_per_s']:,.1f}/s, 'autograd' "
         f"{report['joint_updates_per_s_autograd']:,.1f}/s ({report['speedup_vs_autograd']:.2f}x); bf16 (autograd) "
         f"{report['joint_updates_per_s_bf16']:,.1f}/s; plain critics {report['joint_updates_per_s_plain_critics']:,.1f}/s"
     )
-
     console.print(
         f"joint updates/s at 1 leader + 1 wingman: {report['joint_updates_per_s']:,.1f} "
         f"(target >= {UPDATES_TARGET:g}): {verdict(report['meets_updates_target'])}"
@@ -331,12 +343,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for wingmen in WINGMEN:
         progress(f"timing 1 leader + {wingmen} wingmen ...")
-        if args.no_compile:
-            compiled = ()
-        elif not args.quick:
-            compiled = tuple(COMPILED)
-        else:  # the float32 compiled variant at 1 + 1 only
-            compiled = ("joint_compiled",) if wingmen == 1 else ()
+        # --quick: the float32 compiled variant at 1 + 1 only
+        compiled = () if args.no_compile else tuple(COMPILED) if not args.quick else ("joint_compiled",) * (wingmen == 1)
         results.append(bench_swarm(wingmen, repeats=repeats, budget=budget, warmup=warmup, seed=args.seed, compiled=compiled))
     r1, r4 = results
     report = {
@@ -350,22 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_vs_autograd": r1["joint"]["updates_per_s"] / r1["joint_autograd"]["updates_per_s"],
         "joint_updates_per_s_autograd_4_wingmen": r4["joint_autograd"]["updates_per_s"],
         "backward": SacConfig().backward,
-        **({
-            "joint_updates_per_s_compiled": r1["joint_compiled"]["updates_per_s"],
-            "update_only_per_s_compiled": r1["joint_compiled_update_only"]["updates_per_s"],
-            "speedup_vs_naive_compiled": r1["joint_compiled"]["updates_per_s"] / r1["naive"]["updates_per_s"],
-        } if "joint_compiled" in r1 else {}),
-        **({
-            "joint_updates_per_s_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"],
-            "update_only_per_s_compiled_bf16": r1["joint_compiled_bf16_update_only"]["updates_per_s"],
-            "speedup_vs_naive_compiled_bf16": r1["joint_compiled_bf16"]["updates_per_s"] / r1["naive"]["updates_per_s"],
-        } if "joint_compiled_bf16" in r1 else {}),
-        **({
-            "joint_updates_per_s_compiled_4_wingmen": r4["joint_compiled"]["updates_per_s"],
-            "speedup_vs_naive_compiled_4_wingmen": r4["joint_compiled"]["updates_per_s"] / r4["naive"]["updates_per_s"],
-            "joint_updates_per_s_compiled_bf16_4_wingmen": r4["joint_compiled_bf16"]["updates_per_s"],
-            "speedup_vs_naive_compiled_bf16_4_wingmen": r4["joint_compiled_bf16"]["updates_per_s"] / r4["naive"]["updates_per_s"],
-        } if "joint_compiled" in r4 else {}),
+        **compiled_keys(r1, r4),
         "compile_s": r1["compile_s"],
         "joint_updates_per_s_bf16": r1["joint_bf16"]["updates_per_s"],
         "joint_updates_per_s_plain_critics": r1["joint_plain_critics"]["updates_per_s"],
