@@ -343,8 +343,12 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for wingmen in WINGMEN:
         progress(f"timing 1 leader + {wingmen} wingmen ...")
-        # --quick: the float32 compiled variant at 1 + 1 only
-        compiled = () if args.no_compile else tuple(COMPILED) if not args.quick else ("joint_compiled",) * (wingmen == 1)
+        if args.no_compile:
+            compiled = ()
+        elif args.quick:  # the float32 compiled variant at 1 + 1 only
+            compiled = ("joint_compiled",) if wingmen == 1 else ()
+        else:
+            compiled = tuple(COMPILED)
         results.append(bench_swarm(wingmen, repeats=repeats, budget=budget, warmup=warmup, seed=args.seed, compiled=compiled))
     r1, r4 = results
     report = {

@@ -274,20 +274,19 @@ def test_the_deterministic_schedule_repeats_a_run_exactly(tmp_path):
     same episodes, fragments and learner statistics, whatever the timing and the transport."""
     fast = ["distributed.fragment_steps=1", "distributed.broadcast_every=1"]
     a, la = _learning_record(tmp_path, "a", *fast)
-    c, lc = _learning_record(tmp_path, "c", *fast, "distributed.transport=ray")  # other timing too
-    assert a["transport"] == "shm" and c["transport"] == "ray"
+    b, lb = _learning_record(tmp_path, "b", *fast, "distributed.transport=ray")  # other timing too
+    assert a["transport"] == "shm" and b["transport"] == "ray"
     assert a["counters"]["updates"] > 100 and a["fragments"]["version"].max() > 100
-    for other, lother in ((c, lc),):
-        assert a["episodes"].keys() == other["episodes"].keys()
-        for name in a["episodes"]:
-            if name != "wall_time":
-                np.testing.assert_array_equal(a["episodes"][name], other["episodes"][name], err_msg=name)
-        for name in ("worker", "seq", "version", "lag"):
-            np.testing.assert_array_equal(a["fragments"][name], other["fragments"][name], err_msg=name)
-        assert la.keys() == lother.keys() and la
-        for name in la:
-            if "time" not in name and "per_s" not in name:
-                np.testing.assert_array_equal(la[name], lother[name], err_msg=name)
+    assert a["episodes"].keys() == b["episodes"].keys()
+    for name in a["episodes"]:
+        if name != "wall_time":
+            np.testing.assert_array_equal(a["episodes"][name], b["episodes"][name], err_msg=name)
+    for name in ("worker", "seq", "version", "lag"):
+        np.testing.assert_array_equal(a["fragments"][name], b["fragments"][name], err_msg=name)
+    assert la.keys() == lb.keys() and la
+    for name in la:
+        if "time" not in name and "per_s" not in name:
+            np.testing.assert_array_equal(la[name], lb[name], err_msg=name)
     frags = a["fragments"]
     np.testing.assert_array_equal(frags["worker"], np.arange(len(frags["worker"])) % 2)  # round robin
     # two fragments in flight: each is acted with the weights after the updates for the one before it
