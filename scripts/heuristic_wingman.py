@@ -33,7 +33,7 @@ from swarmctl.config import TERMS
 from swarmctl.env import OUTCOMES
 from swarmctl.env.core import SwarmEnv
 from swarmctl.env.geometry import wrap_angle
-from swarmctl.env.observations import BODY_FRAME, GOAL_SCALE, PLUS_LAYOUTS, REL_SCALE, body_frame
+from swarmctl.env.observations import BODY_FRAME, GOAL_SCALE, PLAN_PLUS, PLUS_LAYOUTS, REL_SCALE, body_frame
 from swarmctl.evaluation import evaluate
 from swarmctl.policy import load_policy
 from swarmctl.training import torch_threads
@@ -102,8 +102,8 @@ def main() -> None:
     args = ap.parse_args()
     torch_threads()
     pol = load_policy(args.run)
-    if pol.learner is None or pol.cfg.env.observation in PLUS_LAYOUTS:
-        raise SystemExit("needs a SAC/MADDPG run without masac-ca+'s 16-value observation")
+    if pol.learner is None or pol.cfg.env.observation in PLUS_LAYOUTS + (PLAN_PLUS,):
+        raise SystemExit("needs a SAC/MADDPG run without masac-ca+'s slot-aware observation")
     env_cfg = replace(pol.cfg.env, dt=args.dt)
     slot = SwarmEnv(env_cfg, pol.cfg.reward, n_envs=1, seed=0).slot_offset  # (K, 2), a constant of the formation
 

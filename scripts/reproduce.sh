@@ -73,7 +73,9 @@ for seed in $SEEDS; do
          "masac-ca-shield masac-ca $seed --config configs/shield.toml"  # the geofence shield (not in the paper), session 25
          "masac-ca-plan masac-ca $seed --config configs/planner.toml"  # a planner's heading in the observation (not in the paper), sessions 30-34; 3 wingmen, early wingmen wait
          "masac-ca-plan-ttc masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc"  # and its time to a zone ahead (session 34)
-         "masac-ca-plan-1200 masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400")  # trained 1200 episodes (session 35; ships as masac-ca-plan since session 36)
+         "masac-ca-plan-1200 masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400"  # trained 1200 episodes (session 35; ships as masac-ca-plan since session 36)
+         "masac-ca+-plan masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400"  # masac-ca+ on the planner's layout (session 38)
+         "masac-ca+-plan5 masac-ca+ $seed --wingmen 5 --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400")  # the same trained with 5 wingmen (session 38)
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

@@ -36,7 +36,8 @@ SCENARIOS = ("paper", "random")
 ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
-OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan", "relative-tgo-plan-ttc")
+OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan", "relative-tgo-plan-ttc",
+                "relative-tgo-plan-ttc-plus")
 PLAN_TARGETS = ("leader", "goal", "goal-wait")  # env.plan_target: what a wingman's planner steers toward ("relative-tgo-plan")
 SHIELD_ROLES = ("all", "leader", "wingmen")  # env.shield_roles: whose commands the geofence shield filters
 BACKWARDS = ("autograd", "fused", "compiled")  # how SacLearner computes gradients (sac.backward)
@@ -236,6 +237,7 @@ class RewardConfig:
     tgo_obs_cap: float = 10.0  # s: the "relative-tgo" observation's t_go gap is clipped to +- this and divided by it
     tgo_speed_floor: float = 100.0  # m/s: closing speed floor in t_go = d / V_C (the slowest UAV speed; 1 m/s before session 22)
     slot_shaping: float = 0.05  # masac-ca+ only: the follow term also has -slot_shaping * |P_k - Q_k| (per m)
+    slot_zone_gate: bool = False  # masac-ca+ only: no slot pull while the wingman is within 2 R_O of a zone centre (session 38)
     shield_cost: float = 0.0  # reward taken from a UAV per step the geofence shield overrides it (not in the paper)
     shield_cost_wingman_factor: float = 1.0  # a wingman pays this multiple of shield_cost per override
     leader: RoleReward = field(

@@ -26,7 +26,7 @@ from torch import nn
 
 from swarmctl import __version__
 from swarmctl.config import to_toml
-from swarmctl.env.observations import BODY_FRAME, GOAL_SCALE, OBS_BOUND, REL_SCALE, TTC_CAP, obs_fields
+from swarmctl.env.observations import BODY_FRAME, GOAL_SCALE, OBS_BOUND, PLAN_PLUS, REL_SCALE, TTC_CAP, obs_fields
 from swarmctl.errors import SwarmctlError
 
 FORMATS = ("onnx", "torchscript", "safetensors")
@@ -39,7 +39,7 @@ PLAN_TARGET_WORDS = {"leader": "leader", "goal": "goal",
 
 class RoleActor(nn.Module):
     """One role's deterministic actor: obs (B, D) -> tanh(mean) (B, 2); D the observation's width
-    (12 by default, 16 for masac-ca+)."""
+    (12 by default, 16 for masac-ca+, 20 for masac-ca+ on the planner layout)."""
 
     def __init__(self, weights: list[torch.Tensor], biases: list[torch.Tensor], act_dim: int = 2):
         super().__init__()
@@ -144,6 +144,9 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
     extras["relative-tgo-plan-ttc"] = extras["relative-tgo-plan"] | {"plan_ttc": "1 - t / "
                                                                      f"{TTC_CAP:g} s clipped to [0, 1], t the time until the UAV, "
                                                                      f"flying straight on, comes within {env.plan_margin:g} m of a zone rim"}
+    extras[PLAN_PLUS] = extras["relative-tgo-plan-ttc"] | {
+        "slot_forward, slot_left, nearest_forward, nearest_left, leader_heading_rel": "wingmen: own slot and nearest UAV in "
+        f"the body frame (forward, left) / {REL_SCALE:g} m; leader heading minus own, wrapped, / pi; zeros for the leader"}
     extra = extras.get(env.observation, {})
 
     def speed(limits) -> dict:

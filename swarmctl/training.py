@@ -41,8 +41,8 @@ FRAGMENT_BATCH = 256  # /fragments rows per HDF5 append (Ray workers)
 def resolve_algo(cfg: Config, algo: str) -> Config:
     """`cfg` with train.algo set and, for the SAC variants, the env settings that define them:
     the reward of the same name (maddpg and random keep the config's), and for masac-ca+ its
-    16-value observation on the configured layout ("plus" on "paper", "relative-plus" on
-    the body-frame layouts)."""
+    observation on the configured layout ("plus" on "paper", "relative-tgo-plan-ttc-plus" on
+    "relative-tgo-plan-ttc", "relative-plus" on the other body-frame layouts)."""
     env = cfg.env
     if algo in REWARDS:
         env = replace(env, reward=algo)

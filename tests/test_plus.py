@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 from swarmctl.cli import app
 from swarmctl.config import TERMS, Config
 from swarmctl.env import parallel_env
-from swarmctl.env.observations import LEADER_PLUS, REL_SCALE, WINGMAN_PLUS, WINGMAN_RELATIVE_PLUS, obs_fields
+from swarmctl.env.observations import (LEADER_PLUS, PLAN_PLUS, REL_SCALE, WINGMAN_PLAN_PLUS, WINGMAN_PLUS,
+                                       WINGMAN_RELATIVE_PLUS, obs_fields)
 from swarmctl.training import resolve_algo
 from swarmctl.export import run_exported
 from tests.helpers import hand_wrap, make_env, scenario
@@ -83,6 +84,27 @@ def test_relative_plus_observation_in_the_wingmans_body_frame():
     assert resolve_algo(paper, "masac").env == replace(paper.env, reward="masac")
 
 
+def test_plan_plus_observation_is_the_planner_layout_and_the_body_frame_slot():
+    """masac-ca+ on the planner layout (session 38): the 15 "relative-tgo-plan-ttc" values, then
+    "relative-plus"'s slot, nearest UAV and relative leader heading (its hand-checked columns
+    10-13 and 15), zeros for the leader; picked by resolve_algo from the planner layout."""
+    placed = scenario(wingmen=[{"x": 4700.0, "y": 4000.0, "heading": math.pi / 2, "speed": 150.0},
+                               {"x": 5000.0, "y": 3000.0, "heading": -3.0, "speed": 150.0}],
+                      obstacles=[{"x": 6500.0, "y": 4000.0, "radius": 400.0}])
+    kw = dict(wingmen=2, obstacles=1, plan_target="goal-wait")
+    obs = make_env(observation=PLAN_PLUS, **kw).reset(scenario=placed)
+    assert obs.shape == (1, 3, 20) and obs_fields(PLAN_PLUS)[1] == obs_fields("relative-tgo-plan-ttc")[1] + WINGMAN_PLAN_PLUS
+    np.testing.assert_array_equal(obs[..., :15], make_env(observation="relative-tgo-plan-ttc", **kw).reset(scenario=placed))
+    plus = make_env(observation="relative-plus", **kw).reset(scenario=placed)
+    np.testing.assert_array_equal(obs[:, 1:, 15:19], plus[:, 1:, 10:14])
+    np.testing.assert_array_equal(obs[:, 1:, 19], plus[:, 1:, 15])
+    np.testing.assert_array_equal(obs[0, 0, 15:], 0.0)
+    assert np.abs(obs[0, 1:, 15:19]).max() > 0.05  # the wingmen do see their slots and neighbours
+    planner = Config(env=replace(Config().env, observation="relative-tgo-plan-ttc"))
+    assert resolve_algo(planner, "masac-ca+").env.observation == PLAN_PLUS
+    assert resolve_algo(planner, "masac-ca").env.observation == "relative-tgo-plan-ttc"
+
+
 def test_slot_pull_adds_to_follow_only_for_wingmen():
     plus = make_env(wingmen=2, obstacles=0, observation="plus", reward="masac-ca+")
     paper = make_env(wingmen=2, obstacles=0)
@@ -98,13 +120,31 @@ def test_slot_pull_adds_to_follow_only_for_wingmen():
     assert (diff[0, 1:, FOLLOW] < 0).all()
 
 
-@pytest.mark.parametrize("layout", ["plus", "relative-plus"])
-def test_plus_parallel_api_test(layout):
+def test_slot_zone_gate_drops_the_pull_only_for_a_wingman_near_a_zone():
+    """reward.slot_zone_gate (session 38): wingman 2 flies 300 m from a 200 m zone's centre
+    (inside 2 R_O), wingman 1 and the leader 1.3 km from it: only wingman 2 loses its pull."""
+    near = dict(TWO, obstacles=[{"x": 5000.0, "y": 2700.0, "radius": 200.0}])
+    gated, plain = (make_env(wingmen=2, obstacles=1, observation="plus", reward="masac-ca+",
+                             overrides=[f"reward.slot_zone_gate={v}"]) for v in ("true", "false"))
+    gated.reset(scenario=near)
+    plain.reset(scenario=near)
+    actions = np.zeros((1, 3, 2))
+    a, b = gated.step(actions), plain.step(actions)
+    assert not a.terminated.any() and np.count_nonzero(a.terms[..., [i for i in range(len(TERMS)) if i != FOLLOW]]
+                                                       - b.terms[..., [i for i in range(len(TERMS)) if i != FOLLOW]]) == 0
+    diff = a.terms[0, :, FOLLOW] - b.terms[0, :, FOLLOW]
+    slot_dist = np.hypot(*(plain.pos[0, :1] + plain.slot_offset - plain.pos[0, 1:]).T)
+    assert diff[0] == 0.0 and diff[1] == 0.0
+    np.testing.assert_allclose(diff[2], Config().reward.slot_shaping * slot_dist[1], rtol=1e-9)
+
+
+@pytest.mark.parametrize("layout,width", [("plus", 16), ("relative-plus", 16), (PLAN_PLUS, 20)])
+def test_plus_parallel_api_test(layout, width):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         parallel_api_test(parallel_env(wingmen=2, observation=layout, reward="masac-ca+"), num_cycles=200)
     env = parallel_env(wingmen=2, observation=layout)
-    assert env.observation_space("wingman_1").shape == (16,)
+    assert env.observation_space("wingman_1").shape == (width,)
 
 
 def test_plus_trains_evaluates_with_more_wingmen_and_exports(tmp_path):

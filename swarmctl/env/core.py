@@ -28,7 +28,8 @@ class StepResult(NamedTuple):
 
     obs (n, N, D) float32: observations to act on next (freshly reset where `done`); D =
         obs_dim(cfg.observation): 12 by default, 10 "paper" / "relative", 14 "relative-tgo2" /
-        "relative-tgo-plan", 15 "relative-tgo-plan-ttc", 16 the "plus" layouts;
+        "relative-tgo-plan", 15 "relative-tgo-plan-ttc", 16 the "plus" layouts, 20
+        "relative-tgo-plan-ttc-plus";
     next_obs (n, N, D) float32: observations right after this step, before any reset;
     reward (n, N) float64: weighted reward per UAV; terms (n, N, len(TERMS)) unweighted terms;
     terminated (n, N) bool: this UAV's episode ended (wingman lost, or the episode ended);

@@ -37,6 +37,11 @@ for every UAV, how soon it must turn: 1 - t / TTC_CAP, t the time (s) until, fly
 on, it comes within env.plan_margin of a zone rim (swarmctl.env.planner.time_to_zone), clipped
 to [0, 1] (0: nothing ahead within TTC_CAP s, 1: now).
 
+"relative-tgo-plan-ttc-plus" (masac-ca+ on the planner layout, session 38): "relative-tgo-plan-ttc"
+and five more values, zeros for the leader; for a wingman "relative-plus"'s slot and nearest
+UAV in its body frame / REL_SCALE and the leader's heading relative to its own / pi (the
+leader's speed is column 10 already).
+
 "relative" (not in the paper; same 10 columns) replaces the goal's and the nearest zone's
 plane coordinates (columns 4-7) by their offsets from the UAV in its body frame
 (forward, left), the goal's divided by GOAL_SCALE = 5 km, the zone centre's by REL_SCALE:
@@ -67,6 +72,7 @@ PLUS_DIM = 16
 TGO_DIM = 12
 TGO2_DIM = 14
 TTC_DIM = 15
+PLAN_PLUS_DIM = 20
 TTC_CAP = 10.0  # s: "relative-tgo-plan-ttc" reads 0 for a zone further ahead than this
 OBS_BOUND = 1.5
 REL_SCALE = 2000.0  # m: relative vectors of the "plus" observation are divided by this
@@ -81,24 +87,32 @@ WINGMAN_TGO = ("leader_speed", "tgo_gap")
 SECOND_ZONE = ("obstacle2_forward", "obstacle2_left")  # "relative-tgo2": columns 12, 13 of every UAV
 PLAN = ("plan_cos", "plan_sin")  # "relative-tgo-plan": columns 12, 13 of every UAV
 TTC = ("plan_ttc",)  # "relative-tgo-plan-ttc": column 14 of every UAV
-PLAN_LAYOUTS = ("relative-tgo-plan", "relative-tgo-plan-ttc")  # layouts with the planner's columns 12, 13
+PLAN_PLUS = "relative-tgo-plan-ttc-plus"  # masac-ca+ on the planner layout: columns 15-19
+LEADER_PLAN_PLUS = ("zero_15", "zero_16", "zero_17", "zero_18", "zero_19")
+WINGMAN_PLAN_PLUS = WINGMAN_RELATIVE_PLUS[:4] + WINGMAN_RELATIVE_PLUS[5:]  # slot, nearest, leader_heading_rel
+TTC_LAYOUTS = ("relative-tgo-plan-ttc", PLAN_PLUS)  # layouts with the time-to-zone column 14
+PLAN_LAYOUTS = ("relative-tgo-plan",) + TTC_LAYOUTS  # layouts with the planner's columns 12, 13
 RELATIVE = ("goal_forward", "goal_left", "obstacle_forward", "obstacle_left")  # replace columns 4-7
 BODY_FRAME = ("relative", "relative-plus", "relative-tgo", "relative-tgo2") + PLAN_LAYOUTS  # layouts with the goal and zone in the body frame
-PLUS_LAYOUTS = ("plus", "relative-plus")  # masac-ca+'s 16-value layouts
+PLUS_LAYOUTS = ("plus", "relative-plus")  # masac-ca+'s 16-value layouts (its planner layout is PLAN_PLUS)
 TGO_LAYOUTS = ("relative-tgo", "relative-tgo2") + PLAN_LAYOUTS  # layouts with the wingman's t_go columns 10, 11
 
 
 def plus_layout(observation: str) -> str:
-    """masac-ca+'s 16-value layout on top of a base layout: "relative-plus" for the body-frame
-    layouts, "plus" for the paper's."""
+    """masac-ca+'s layout on top of a base layout: PLAN_PLUS (20 values) for the planner's
+    "relative-tgo-plan-ttc" (and itself), "relative-plus" (16) for the other body-frame layouts,
+    "plus" (16) for the paper's."""
+    if observation in TTC_LAYOUTS:
+        return PLAN_PLUS
     return "relative-plus" if observation in BODY_FRAME else "plus"
 
 
 def obs_dim(observation: str) -> int:
     """Values per UAV observation: 10 for "paper" and "relative", 12 for "relative-tgo", 14 for
-    "relative-tgo2" and "relative-tgo-plan", 15 for "relative-tgo-plan-ttc", 16 for the plus layouts."""
+    "relative-tgo2" and "relative-tgo-plan", 15 for "relative-tgo-plan-ttc", 16 for the plus layouts,
+    20 for PLAN_PLUS."""
     return {"relative-tgo": TGO_DIM, "relative-tgo2": TGO2_DIM, "relative-tgo-plan": TGO2_DIM, "relative-tgo-plan-ttc": TTC_DIM,
-            "plus": PLUS_DIM, "relative-plus": PLUS_DIM}.get(observation, OBS_DIM)
+            "plus": PLUS_DIM, "relative-plus": PLUS_DIM, PLAN_PLUS: PLAN_PLUS_DIM}.get(observation, OBS_DIM)
 
 
 def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -122,6 +136,9 @@ def obs_fields(observation: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     if observation == "relative-tgo-plan-ttc":
         leader, wingman = obs_fields("relative-tgo-plan")
         return leader + TTC, wingman + TTC
+    if observation == PLAN_PLUS:
+        leader, wingman = obs_fields("relative-tgo-plan-ttc")
+        return leader + LEADER_PLAN_PLUS, wingman + WINGMAN_PLAN_PLUS
     return LEADER_FIELDS, WINGMAN_FIELDS
 
 
@@ -187,9 +204,13 @@ def observe(env: "SwarmEnv", rows, obst_dist: np.ndarray) -> np.ndarray:
         _observe_second_zone(env, rows, obst_dist, idx, out)
     if cfg.observation in PLAN_LAYOUTS:
         _observe_plan(env, rows, tgo, out)
-    if cfg.observation == "relative-tgo-plan-ttc":
+    if cfg.observation in TTC_LAYOUTS:
         t = time_to_zone(pos, heading, env.speed[rows], obst_pos, radius, margin=cfg.plan_margin)  # (k, N) s
         out[..., 14] = 1.0 - np.minimum(t / TTC_CAP, 1.0)
+    if cfg.observation == PLAN_PLUS:
+        slot_rel, near_rel, heading_rel = _slot_and_nearest(env, rows, body=True)
+        out[:, 0, 15:] = 0.0
+        out[:, 1:, 15:17], out[:, 1:, 17:19], out[:, 1:, 19] = slot_rel, near_rel, heading_rel
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
 
@@ -270,9 +291,11 @@ def wait_angle(dist: np.ndarray, speed: np.ndarray, tgo_leader: np.ndarray) -> n
     return np.where(tgo_leader > 0.0, np.arccos(np.clip(need / np.maximum(speed, 1e-9), 0.0, 1.0)), 0.0)
 
 
-def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray, *, body: bool) -> None:
-    """Fill columns 10..15 of `out` (k, N, 16) with the "plus" values, in the wingmen's body
-    frame if `body` ("relative-plus"; see the module docstring)."""
+def _slot_and_nearest(env: "SwarmEnv", rows, *, body: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each wingman's own slot Q_k - P_k (k, K, 2) and nearest other flying UAV (k, K, 2), both /
+    REL_SCALE (zeros with nobody else flying), in the plane or, if `body`, in the wingman's
+    (forward, left) frame; and the leader's heading (k, K) / pi, relative to the wingman's own
+    (wrapped to (-pi, pi]) if `body`, else absolute."""
     pos, alive = env.pos[rows], env.alive[rows]
     n_uavs = pos.shape[1]
     rel = pos[:, None, :, :] - pos[:, 1:, None, :]  # (k, K, N, 2): UAV j relative to wingman k
@@ -282,13 +305,22 @@ def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray, *, body: bool) -> None
     near = np.argmin(dist, axis=-1)  # (k, K)
     near_rel = np.take_along_axis(rel, near[..., None, None], axis=2)[:, :, 0]
     slot_rel = pos[:, :1] + env.slot_offset - pos[:, 1:]  # (k, K, 2) Q_k - P_k, m
+    heading = env.heading[rows]  # (k, N) rad
+    if body:
+        slot_rel, near_rel = body_frame(slot_rel, heading[:, 1:]), body_frame(near_rel, heading[:, 1:])
+        lead = wrap_angle(heading[:, :1] - heading[:, 1:]) / np.pi
+    else:
+        lead = np.broadcast_to(heading[:, :1] / np.pi, heading[:, 1:].shape)
+    near_rel = np.where(np.isfinite(dist.min(axis=-1))[..., None], near_rel / REL_SCALE, 0.0)
+    return slot_rel / REL_SCALE, near_rel, lead
+
+
+def _observe_plus(env: "SwarmEnv", rows, out: np.ndarray, *, body: bool) -> None:
+    """Fill columns 10..15 of `out` (k, N, 16) with the "plus" values, in the wingmen's body
+    frame if `body` ("relative-plus"; see the module docstring)."""
+    slot_rel, near_rel, lead = _slot_and_nearest(env, rows, body=body)
     out[:, 0, 10:] = 0.0
     out[:, 1:, 14] = out[:, :1, 3]
-    if body:
-        heading = env.heading[rows]  # (k, N) rad
-        slot_rel, near_rel = body_frame(slot_rel, heading[:, 1:]), body_frame(near_rel, heading[:, 1:])
-        out[:, 1:, 15] = wrap_angle(heading[:, :1] - heading[:, 1:]) / np.pi
-    else:
-        out[:, 1:, 15] = out[:, :1, 2]
-    out[:, 1:, 10:12] = slot_rel / REL_SCALE
-    out[:, 1:, 12:14] = np.where(np.isfinite(dist.min(axis=-1))[..., None], near_rel / REL_SCALE, 0.0)
+    out[:, 1:, 15] = lead
+    out[:, 1:, 10:12] = slot_rel
+    out[:, 1:, 12:14] = near_rel

@@ -48,7 +48,7 @@ class SacLearner:
 
     Keyword-only: n_uavs (N), cfg (SacConfig), seed (initialises the networks and the
     sampling noise, on a private torch Generator), obs_dim (D values per UAV observation:
-    10, the paper's, or 16 for masac-ca+).
+    10, the paper's, to 20, masac-ca+ on the planner layout; swarmctl.env.observations.obs_dim).
     """
 
     def __init__(self, *, n_uavs: int, cfg: SacConfig, seed: int = 0, obs_dim: int = OBS_DIM):
