@@ -24,7 +24,8 @@ from swarmctl.store.evalstore import load_evals
 from swarmctl.store.reference import write_reference
 
 NOT_SHIPPED = ("random", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step",
-               "masac-ca-mixed", "masac-ca-dtgo", "masac-ca+-s8", "masac", "maddpg")  # nothing to ship; ablations, old baselines
+               "masac-ca-mixed", "masac-ca-dtgo", "masac-ca+-s8", "masac", "maddpg",
+               "masac-ca+-plan5", "masac-ca+-plan-gate")  # nothing to ship; ablations, old baselines
 SHIP_AS = {"masac-defaults": "masac", "maddpg-defaults": "maddpg", "masac-ca-floor1": "masac-ca", "masac-ca+-floor1": "masac-ca+",
            "masac-defaults-floor1": "masac", "maddpg-defaults-floor1": "maddpg",
            "masac-ca-plan-ttc": "masac-ca-plan", "masac-ca-plan-1200": "masac-ca-plan"}  # group -> runs/reference/<name>
