@@ -76,6 +76,7 @@ for seed in $SEEDS; do
          "masac-ca-plan-1200 masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400"  # trained 1200 episodes (session 35; ships as masac-ca-plan since session 36)
          "masac-ca+-plan masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400"  # masac-ca+ on the planner's layout (session 38)
          "masac-ca+-plan5 masac-ca+ $seed --wingmen 5 --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400"  # the same trained with 5 wingmen (session 38)
+         "masac-ca+-plan-1600 masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1600 --set train.snapshot_every=400"  # 1600 episodes (session 38 resumed the 1200-episode runs; constant learning rates, so the same training)
          "masac-ca+-plan-gate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set reward.slot_zone_gate=true --episodes 1200 --set train.snapshot_every=400")  # no slot pull near a zone (session 38)
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
