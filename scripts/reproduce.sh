@@ -114,6 +114,8 @@ swarmctl plot "$OUT/masac-ca-s$best" --kind trajectory --label table4 --cell w4-
 swarmctl plot "$OUT/masac-ca-s$best" --kind coordination --label table4 --cell w4-o1 --out docs/figures/coordination-masac-ca.png
 plus=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca+"]["best_seed"])')
 swarmctl plot "$OUT/masac-ca+-s$plus" --kind trajectory --label table4 --cell w4-o1 --out docs/figures/trajectory-masac-ca+.png
+plusplan=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca+-plan"]["best_seed"])')
+swarmctl plot "$OUT/masac-ca+-plan-s$plusplan" --kind trajectory --label table4 --cell w4-o1 --out docs/figures/trajectory-masac-ca+-plan.png
 shield=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca-shield"]["best_seed"])')
 swarmctl plot "$OUT/masac-ca-shield-s$shield" --kind trajectory --label robust-shield --cell w3-o10 --out docs/figures/trajectory-masac-ca-shield.png
 python scripts/ship_reference.py "$OUT"
