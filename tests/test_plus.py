@@ -23,6 +23,7 @@ from swarmctl.export import run_exported
 from tests.helpers import hand_wrap, make_env, scenario
 
 FOLLOW = TERMS.index("follow")
+NOT_FOLLOW = [i for i in range(len(TERMS)) if i != FOLLOW]
 SMALL = ["sac.hidden=[32, 32]", "sac.batch_size=32", "train.learning_starts=32"]
 runner = CliRunner()
 
@@ -113,7 +114,7 @@ def test_slot_pull_adds_to_follow_only_for_wingmen():
     actions = np.zeros((1, 3, 2))
     a, b = plus.step(actions), paper.step(actions)
     diff = a.terms - b.terms
-    assert np.count_nonzero(diff[..., [i for i in range(len(TERMS)) if i != FOLLOW]]) == 0
+    assert np.count_nonzero(diff[..., NOT_FOLLOW]) == 0
     assert diff[0, 0, FOLLOW] == 0.0
     slot_dist = np.hypot(*(plus.pos[0, :1] + plus.slot_offset - plus.pos[0, 1:]).T)
     np.testing.assert_allclose(diff[0, 1:, FOLLOW], -Config().reward.slot_shaping * slot_dist, rtol=1e-9)
@@ -130,12 +131,17 @@ def test_slot_zone_gate_drops_the_pull_only_for_a_wingman_near_a_zone():
     plain.reset(scenario=near)
     actions = np.zeros((1, 3, 2))
     a, b = gated.step(actions), plain.step(actions)
-    assert not a.terminated.any() and np.count_nonzero(a.terms[..., [i for i in range(len(TERMS)) if i != FOLLOW]]
-                                                       - b.terms[..., [i for i in range(len(TERMS)) if i != FOLLOW]]) == 0
+    assert not a.terminated.any() and np.count_nonzero(a.terms[..., NOT_FOLLOW] - b.terms[..., NOT_FOLLOW]) == 0
     diff = a.terms[0, :, FOLLOW] - b.terms[0, :, FOLLOW]
     slot_dist = np.hypot(*(plain.pos[0, :1] + plain.slot_offset - plain.pos[0, 1:]).T)
     assert diff[0] == 0.0 and diff[1] == 0.0
     np.testing.assert_allclose(diff[2], Config().reward.slot_shaping * slot_dist[1], rtol=1e-9)
+    # with no zone in play nothing is gated
+    free = [make_env(wingmen=2, obstacles=0, observation="plus", reward="masac-ca+", overrides=[f"reward.slot_zone_gate={v}"])
+            for v in ("true", "false")]
+    for env in free:
+        env.reset(scenario=TWO)
+    np.testing.assert_array_equal(free[0].step(actions).terms, free[1].step(actions).terms)
 
 
 @pytest.mark.parametrize("layout,width", [("plus", 16), ("relative-plus", 16), (PLAN_PLUS, 20)])

@@ -186,12 +186,12 @@ def masac_ca_plus_terms(c: StepContext, rc: RewardConfig) -> np.ndarray:
     """masac-ca+ (not in the paper): the MASAC-CA terms, and each wingman's `follow` term also
     has a dense slot pull -slot_shaping * |P_k - Q_k| while formation is on, so the slot is
     findable from afar (the paper's exp(-d^2 / 2 sigma^2) vanishes beyond ~3 sigma = 450 m).
-    With rc.slot_zone_gate the pull is also off for a wingman within 2 R_O of a zone's centre
-    (the leader's `of` flag, for the wingman itself): near a zone its slot may lie in it.
+    With rc.slot_zone_gate the pull is also off for a wingman within 2 R_O of any zone's centre
+    (the paper's `of` radius, tested on every zone): near a zone its slot may lie in it.
     """
     terms = masac_ca_terms(c, rc)
     pull = _formation_on(c) & c.active[:, 1:] & ~c.hit[:, 1:]  # (n, K)
-    if rc.slot_zone_gate and c.obst_dist.shape[-1]:
+    if rc.slot_zone_gate:  # with no zones (M = 0) the any() is False and nothing is gated
         pull &= ~(c.obst_dist[:, 1:, :] < 2.0 * c.obst_radius[:, None, :]).any(axis=-1)
     terms[:, 1:, FOLLOW] += np.where(pull, -rc.slot_shaping * c.slot_dist, 0.0)
     return terms
