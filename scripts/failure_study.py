@@ -1,7 +1,7 @@
 """What ends the failed episodes of an evaluation, wingman by wingman (docs/learning.md, session 32).
 
     python scripts/failure_study.py RUN [RUN ...] [--wingmen 3] [--obstacles 10] [--perturb-goal]
-                                    [--episodes 100] [--seed 2026] [--shield 0]
+                                    [--episodes 100] [--seed 2026] [--shield 0] [--trace T]
 
 Flies each run's policy (deterministic, the averaged actor) on the same episodes as
 `swarmctl eval --run RUN --wingmen K --obstacles M [--perturb-goal] --seed S --shield H`
@@ -15,6 +15,10 @@ run: the success rate and the failed episodes by kind, `leader_zone`, `leader_ou
 the sorted leads of the early arrivals in s. `unescapable_starts` counts the episodes with a
 UAV that no command could keep off a zone at the start (`escapable`), `failed_unescapable`
 those of them that failed: a failure with an escapable start is the policy's.
+`--trace T` adds `traces`: for every wingman lost in a zone, its state 0, 1, ..., T s before
+the step it was lost (session 39): distance to the nearest zone rim and its slot's (m, < 0
+inside), |P - Q| and |P - L| (m), speed (m/s), its action, and where the layout has them the
+planner's cos / sin (planned - own heading) and the time-to-zone urgency (columns 12-14).
 """
 
 from __future__ import annotations
@@ -74,21 +78,50 @@ def _wingman_kinds(env: SwarmEnv) -> np.ndarray:
                      both & (lead >= env.window_steps), both & (-lead >= env.window_steps)], axis=-1)
 
 
-def study(run: Path, *, wingmen: int, obstacles: int, perturb_goal: bool, episodes: int, seed: int, shield: float) -> dict:
-    """The failure counts of one run's policy (see the module docstring)."""
+def _traces(env: SwarmEnv, hist: list[tuple], trace_s: int, first: int) -> list[dict]:
+    """The `--trace` records of a finished batch: hist holds (pos (n, N, 2), speed (n, N),
+    obs (n, N, D), action (n, N, 2), alive (n, N)) before each step; episodes numbered from first."""
+    pos, speed, obs, action, alive = (np.stack(x) for x in zip(*hist))  # (T, n, N, ...)
+    steps_per_s, out = round(1.0 / env.cfg.dt), []
+    plan = obs.shape[-1] > 14 or env.cfg.observation.startswith("relative-tgo-plan")
+    for e, k in zip(*np.nonzero(_wingman_kinds(env)[..., 0])):  # lost in a zone
+        k1, last = k + 1, int(np.flatnonzero(alive[:, e, k + 1]).max())
+        for back in range(trace_s, -1, -1):
+            t = max(last - back * steps_per_s, 0)
+            p, slot = pos[t, e, k1], pos[t, e, 0] + env.slot_offset[k]
+            rim = np.linalg.norm(env.obst_pos[e] - p, axis=-1) - env.obst_radius[e]
+            slot_rim = np.linalg.norm(env.obst_pos[e] - slot, axis=-1) - env.obst_radius[e]
+            rec = {"episode": first + int(e), "wingman": int(k1), "s_before": back, "rim_m": round(float(rim.min()), 1),
+                   "slot_rim_m": round(float(slot_rim.min()), 1), "slot_m": round(float(np.linalg.norm(p - slot)), 1),
+                   "leader_m": round(float(np.linalg.norm(p - pos[t, e, 0])), 1), "speed": round(float(speed[t, e, k1]), 1),
+                   "action": [round(float(x), 3) for x in action[t, e, k1]]}
+            if plan:
+                rec["plan_cos_sin_ttc"] = [round(float(x), 3) for x in obs[t, e, k1, 12:15]]
+            out.append(rec)
+    return out
+
+
+def study(run: Path, *, wingmen: int, obstacles: int, perturb_goal: bool, episodes: int, seed: int, shield: float,
+          trace: int = -1) -> dict:
+    """The failure counts of one run's policy (see the module docstring); trace >= 0 adds `traces`."""
     pol = load_policy(run)
     cfg = cell_env(pol, wingmen, obstacles, dt=0.1, scenario=None, perturb_goal=perturb_goal, shield=shield)
     act = pol.actor_fn()
-    outcomes, kinds, leads, stuck = [], [], [], []
+    outcomes, kinds, leads, stuck, traces = [], [], [], [], []
     for n, chunk_seed in chunk_plan(episodes, seed):
         env = SwarmEnv(cfg, pol.cfg.reward, n_envs=n, seed=chunk_seed, auto_reset=False)
-        obs, outcome = env.reset(), np.full(n, -1)
+        obs, outcome, hist = env.reset(), np.full(n, -1), []
         stuck.append(~escapable(env).all(axis=1))
         while not env.done.all():
-            res = env.step(act(obs))
+            action = act(obs)
+            if trace >= 0:
+                hist.append((env.pos.copy(), env.speed.copy(), obs.copy(), action.copy(), env.alive.copy()))
+            res = env.step(action)
             obs = res.next_obs
             if res.episodes is not None:
                 outcome[res.episodes.env] = res.episodes.outcome
+        if trace >= 0:
+            traces += _traces(env, hist, trace, sum(len(o) for o in outcomes))
         w = _wingman_kinds(env) & (outcome == M.WINGMEN_LATE)[:, None, None]  # only episodes the wingmen failed
         outcomes.append(outcome)
         kinds.append(w)
@@ -103,6 +136,8 @@ def study(run: Path, *, wingmen: int, obstacles: int, perturb_goal: bool, episod
     out["early_by_s"] = sorted(round(float(x), 1) for x in np.concatenate(leads))
     out["unescapable_starts"] = int(stuck.sum())
     out["failed_unescapable"] = int((stuck & (outcome != M.SUCCESS)).sum())
+    if trace >= 0:
+        out["traces"] = traces
     return out
 
 
@@ -115,11 +150,12 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--shield", type=float, default=0.0, help="geofence shield look-ahead in s (0: off)")
+    ap.add_argument("--trace", type=int, default=-1, metavar="T", help="trace each wingman lost in a zone T s back (-1: off)")
     a = ap.parse_args()
     torch_threads()
     for run in a.runs:
         print(json.dumps(study(run, wingmen=a.wingmen, obstacles=a.obstacles, perturb_goal=a.perturb_goal,
-                               episodes=a.episodes, seed=a.seed, shield=a.shield)), flush=True)
+                               episodes=a.episodes, seed=a.seed, shield=a.shield, trace=a.trace)), flush=True)
 
 
 if __name__ == "__main__":

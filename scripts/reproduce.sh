@@ -77,7 +77,10 @@ for seed in $SEEDS; do
          "masac-ca+-plan masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400"  # masac-ca+ on the planner's layout (session 38)
          "masac-ca+-plan5 masac-ca+ $seed --wingmen 5 --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1200 --set train.snapshot_every=400"  # the same trained with 5 wingmen (session 38)
          "masac-ca+-plan-1600 masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --episodes 1600 --set train.snapshot_every=400"  # 1600 episodes (session 38 resumed the 1200-episode runs; constant learning rates, so the same training)
-         "masac-ca+-plan-gate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set reward.slot_zone_gate=true --episodes 1200 --set train.snapshot_every=400")  # no slot pull near a zone (session 38)
+         "masac-ca+-plan-gate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set reward.slot_zone_gate=true --episodes 1200 --set train.snapshot_every=400"  # no slot pull near a zone (session 38)
+         "masac-ca+-plan-slot masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot --episodes 1200 --set train.snapshot_every=400"  # wingmen plan toward their slots (session 39)
+         "masac-ca+-plan-clear masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --episodes 1200 --set train.snapshot_every=400"  # ... while the slot is clear of the zones (session 39)
+         "masac-ca+-plan-clear-1600 masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --episodes 1600 --set train.snapshot_every=400")  # the same to 1600 episodes (session 39 resumed the 1200-episode runs)
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

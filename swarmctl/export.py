@@ -34,7 +34,10 @@ SUFFIX = {"onnx": ".onnx", "torchscript": ".pt", "safetensors": ".safetensors"}
 ROLES = ("leader", "wingman")
 TOLERANCE = 1e-5
 PLAN_TARGET_WORDS = {"leader": "leader", "goal": "goal",
-                     "goal-wait": "goal, turned by the wait angle when early (swarmctl.env.observations.wait_angle)"}
+                     "goal-wait": "goal, turned by the wait angle when early (swarmctl.env.observations.wait_angle)",
+                     "slot": "wingman's own formation slot Q_k while the leader flies, then the goal",
+                     "slot-clear": "wingman's own formation slot Q_k while the leader flies and the slot is plan_margin clear of "
+                                   "every zone rim, else the goal turned by the wait angle when early"}
 
 
 class RoleActor(nn.Module):

@@ -256,6 +256,13 @@ def test_export_of_a_shielded_policy_says_it_needs_the_shield(tmp_path):
     assert "swarmctl.env.shield" in shield["note"]
 
 
+def test_every_plan_target_is_described_in_the_export_manifest():
+    from swarmctl.config import PLAN_TARGETS
+    from swarmctl.export import PLAN_TARGET_WORDS
+
+    assert set(PLAN_TARGET_WORDS) == set(PLAN_TARGETS)
+
+
 def test_export_torchscript_and_safetensors_load_in_their_runtimes(run_dir, tmp_path):
     import torch
     from safetensors.numpy import load_file

@@ -150,3 +150,39 @@ def test_goal_wait_turns_an_early_wingman_by_its_wait_angle():
     # once the leader is in (t_go 0) nobody waits; flying at the angle closes at the leader's pace
     assert wait_angle(np.array(3000.0), np.array(300.0), np.array(0.0)) == 0.0
     np.testing.assert_allclose(300.0 * np.cos(wait_angle(np.array(3000.0), np.array(300.0), np.array(20.0))), 150.0)
+
+
+def test_slot_target_steers_each_wingman_to_its_own_slot_then_to_the_goal():
+    # no zone; N = 3, so slot k is the leader + 300 m at (k - 1) 120 deg: wingman 1 (4700, 4000)
+    # has its slot (5300, 4000) dead ahead; wingman 2 (4700, 3000) its slot (4850, 4259.8) at
+    # atan2(1259.8, 150) = 83.2 deg to its left. Once the leader is in, both plan to the goal.
+    place = scenario(obstacles=[], wingmen=[{"x": 4700.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+                                            {"x": 4700.0, "y": 3000.0, "heading": 0.0, "speed": 150.0}])
+    env = make_env(observation="relative-tgo-plan", wingmen=2, plan_target="slot", auto_reset=False)
+    rel = env.reset(scenario=place)[0, :, 12:14]
+    to_slot = np.arctan2(300.0 * np.sin(2 * np.pi / 3) + 1000.0, 300.0 * np.cos(2 * np.pi / 3) + 300.0)
+    np.testing.assert_allclose(rel, [[1.0, 0.0], [1.0, 0.0], [np.cos(to_slot), np.sin(to_slot)]], atol=1e-6)
+    goal_rel = make_env(observation="relative-tgo-plan", wingmen=2, plan_target="goal").reset(scenario=place)[0, :, 12:14]
+    assert not np.allclose(goal_rel[2], rel[2], atol=0.1)  # "goal" sends wingman 2 elsewhere
+    # the leader 1 m outside the goal circle arrives in one step; the wingmen then plan to the goal
+    env.reset(scenario={**place, "leader": {"x": 7599.0, "y": 4000.0, "heading": 0.0, "speed": 150.0}})
+    res = env.step(np.zeros((1, 3, 2), dtype=np.float32))
+    assert env.arrived[0, 0] and not env.arrived[0, 1:].any()
+    to_goal = np.arctan2(4000.0 - env.pos[0, 1:, 1], 8000.0 - env.pos[0, 1:, 0]) - env.heading[0, 1:]
+    np.testing.assert_allclose(res.next_obs[0, 1:, 12:14], np.stack([np.cos(to_goal), np.sin(to_goal)], axis=-1), atol=1e-5)
+
+
+def test_slot_clear_falls_back_to_goal_wait_where_the_slot_is_near_a_zone():
+    # the zone at (4850, 4300), radius 100, holds wingman 2's slot (4850, 4259.8); wingman 1's
+    # slot (5300, 4000) is 300 m from its centre, 50 m beyond the 150 m margin: wingman 1 plans
+    # as with "slot", wingman 2 as with "goal-wait" (the goal: it is not early)
+    place = scenario(obstacles=[{"x": 4850.0, "y": 4300.0, "radius": 100.0}],
+                     wingmen=[{"x": 4700.0, "y": 4000.0, "heading": 0.0, "speed": 150.0},
+                              {"x": 4700.0, "y": 3000.0, "heading": 0.0, "speed": 150.0}])
+    rel = {t: make_env(observation="relative-tgo-plan", wingmen=2, plan_target=t).reset(scenario=place)[0, :, 12:14]
+           for t in ("slot", "slot-clear", "goal-wait")}
+    np.testing.assert_array_equal(rel["slot-clear"][:2], rel["slot"][:2])
+    np.testing.assert_array_equal(rel["slot-clear"][2], rel["goal-wait"][2])
+    assert not np.allclose(rel["slot"][2], rel["goal-wait"][2], atol=0.1)
+    to_goal = np.arctan2(1000.0, 3300.0)
+    np.testing.assert_allclose(rel["slot-clear"][2], [np.cos(to_goal), np.sin(to_goal)], atol=1e-6)

@@ -130,7 +130,8 @@ def test_evaluate_checkpoint_script_accounts_for_every_failed_wingman():
 
 
 def test_failure_study_sorts_the_failed_episodes_of_swarmctl_evals_episodes():
-    out = script_on_reference("failure_study.py", "--wingmen", "3", "--obstacles", "10", "--perturb-goal", "--episodes", "60", "--seed", "8")
+    out = script_on_reference("failure_study.py", "--wingmen", "3", "--obstacles", "10", "--perturb-goal", "--episodes", "60", "--seed", "8",
+                              "--trace", "2")
     r = json.loads(out.splitlines()[-1])
     res = CliRunner().invoke(app, ["eval", "--run", str(ROOT / "runs" / "reference" / "masac-ca"), "--wingmen", "3", "--obstacles", "10",
                                    "--perturb-goal", "--episodes", "60", "--seed", "8", "--shield", "0", "--no-save", "--json"])
@@ -144,6 +145,12 @@ def test_failure_study_sorts_the_failed_episodes_of_swarmctl_evals_episodes():
         per = r["per_wingman"][kind]
         assert len(per) == 3 and n <= sum(per) <= 3 * n
     assert len(r["early_by_s"]) == sum(r["per_wingman"]["wingman_early"]) and all(x >= 10.0 - 1e-6 for x in r["early_by_s"])
+    # --trace 2: 3 records (2, 1, 0 s before) per wingman lost in a zone, in any episode; the last
+    # one is within a step's flight (dt 0.1 s) of a rim, and this layout has no planner columns
+    traces = r["traces"]
+    assert len(traces) % 3 == 0 and len(traces) >= 3 * sum(r["per_wingman"]["wingman_zone"]) > 0
+    assert [t["s_before"] for t in traces[:3]] == [2, 1, 0]
+    assert all(t["rim_m"] <= 0.1 * t["speed"] + 1e-3 for t in traces[2::3]) and "plan_cos_sin_ttc" not in traces[0]
 
 
 def test_escapable_tells_starts_no_command_can_save_from_the_others():

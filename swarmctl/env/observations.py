@@ -30,7 +30,8 @@ one before the nearest switches to it.
 cosine and sine of the local planner's heading (swarmctl.env.planner: around the zones toward
 the goal for the leader; for a wingman toward the leader, the goal, or with env.plan_target =
 "goal-wait" the goal turned by the angle that makes an early wingman arrive with the leader,
-`wait_angle`) minus the UAV's own heading.
+`wait_angle`, or with "slot" its own formation slot until the leader has arrived, with
+"slot-clear" only while the slot is env.plan_margin clear of the zones) minus the UAV's own heading.
 
 "relative-tgo-plan-ttc" (not in the paper, session 34): "relative-tgo-plan" and one more value
 for every UAV, how soon it must turn: 1 - t / TTC_CAP, t the time (s) until, flying straight
@@ -257,8 +258,11 @@ def _observe_second_zone(env: "SwarmEnv", rows, obst_dist: np.ndarray, nearest: 
 def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> None:
     """Fill columns 12, 13 of `out` (k, N, 14 or 15) with cos and sin of (planned heading - own heading):
     the planner's heading around the zones toward the goal (the leader; wingmen too with
-    env.plan_target = "goal" or "goal-wait") or toward the leader (wingmen, env.plan_target =
-    "leader"). With "goal-wait" an early wingman plans toward the goal turned by its wait angle
+    env.plan_target = "goal" or "goal-wait"), toward the leader (wingmen, env.plan_target =
+    "leader") or toward the wingman's own slot Q_k until the leader has arrived, then the goal
+    (env.plan_target = "slot", session 39, for masac-ca+); "slot-clear" plans toward the slot
+    only while it keeps env.plan_margin off every zone rim, else as "goal-wait". With "goal-wait" an early wingman
+    plans toward the goal turned by its wait angle
     (`wait_angle`, from the Eq. (16) t_go (k, N) in s of `_observe_tgo`) to the side it is
     heading, so that its planned closing speed is the leader's."""
     pos = env.pos[rows]
@@ -266,12 +270,20 @@ def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> No
     heading = env.heading[rows]
     if env.cfg.plan_target == "leader":
         target = np.concatenate([target[:, :1], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
-    elif env.cfg.plan_target == "goal-wait":
+    elif env.cfg.plan_target in ("goal-wait", "slot-clear"):
         to_goal = target[:, 1:] - pos[:, 1:]  # (k, N - 1, 2) m
         side = np.where(wrap_angle(heading[:, 1:] - np.arctan2(to_goal[..., 1], to_goal[..., 0])) < 0.0, -1.0, 1.0)
         angle = side * wait_angle(norm2(to_goal), env.speed[rows][:, 1:], tgo[:, :1])
         turned = body_frame(to_goal, -angle)  # the goal vectors turned counter-clockwise by angle
         target = np.concatenate([target[:, :1], pos[:, 1:] + turned], axis=1)
+    if env.cfg.plan_target in ("slot", "slot-clear"):  # Q_k = L + D (cos a_k, sin a_k) while the leader flies
+        slot = pos[:, :1] + env.slot_offset  # (k, N - 1, 2) m
+        use = np.broadcast_to(~env.arrived[rows][:, :1], slot.shape[:2])  # (k, N - 1)
+        if env.cfg.plan_target == "slot-clear":  # and the slot keeps plan_margin off every rim
+            zones, radius = env.obst_pos[rows], env.obst_radius[rows]  # (k, M, 2), (k, M)
+            gap = norm2(slot[:, :, None] - zones[:, None]) - radius[:, None] - env.cfg.plan_margin  # (k, N - 1, M) m
+            use = use & (gap >= 0.0).all(axis=-1)
+        target = np.concatenate([target[:, :1], np.where(use[..., None], slot, target[:, 1:])], axis=1)
     plan = planned_heading(pos, heading, env.speed[rows], env.turn_max, target, env.obst_pos[rows], env.obst_radius[rows],
                            plane=(env.cfg.width, env.cfg.height), margin=env.cfg.plan_margin,
                            turn_cost=env.cfg.plan_turn_cost)
