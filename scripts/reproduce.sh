@@ -80,7 +80,8 @@ for seed in $SEEDS; do
          "masac-ca+-plan-gate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set reward.slot_zone_gate=true --episodes 1200 --set train.snapshot_every=400"  # no slot pull near a zone (session 38)
          "masac-ca+-plan-slot masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot --episodes 1200 --set train.snapshot_every=400"  # wingmen plan toward their slots (session 39)
          "masac-ca+-plan-clear masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --episodes 1200 --set train.snapshot_every=400"  # ... while the slot is clear of the zones (session 39)
-         "masac-ca+-plan-clear-1600 masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --episodes 1600 --set train.snapshot_every=400")  # the same to 1600 episodes (session 39 resumed the 1200-episode runs)
+         "masac-ca+-plan-clear-1600 masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --episodes 1600 --set train.snapshot_every=400"  # the same to 1600 episodes (session 39 resumed the 1200-episode runs)
+         "masac-ca+-plan-track masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=goal-wait-track --episodes 1200 --set train.snapshot_every=400")  # early wingmen wait on their side of the leader's track (session 39)
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"

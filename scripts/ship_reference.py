@@ -26,7 +26,8 @@ from swarmctl.store.reference import write_reference
 NOT_SHIPPED = ("random", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step",
                "masac-ca-mixed", "masac-ca-dtgo", "masac-ca+-s8", "masac", "maddpg",
                "masac-ca+-plan5", "masac-ca+-plan-gate", "masac-ca+-plan-1600",
-               "masac-ca+-plan-slot", "masac-ca+-plan-clear", "masac-ca+-plan-clear-1600")  # nothing to ship; ablations, old baselines
+               "masac-ca+-plan-slot", "masac-ca+-plan-clear", "masac-ca+-plan-clear-1600",
+               "masac-ca+-plan-track")  # nothing to ship; ablations, old baselines
 SHIP_AS = {"masac-defaults": "masac", "maddpg-defaults": "maddpg", "masac-ca-floor1": "masac-ca", "masac-ca+-floor1": "masac-ca+",
            "masac-defaults-floor1": "masac", "maddpg-defaults-floor1": "maddpg",
            "masac-ca-plan-ttc": "masac-ca-plan", "masac-ca-plan-1200": "masac-ca-plan"}  # group -> runs/reference/<name>

@@ -38,7 +38,7 @@ SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applie
 REWARDS = ("masac-ca", "masac-ca+", "masac")
 OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan", "relative-tgo-plan-ttc",
                 "relative-tgo-plan-ttc-plus")
-PLAN_TARGETS = ("leader", "goal", "goal-wait", "slot", "slot-clear")  # env.plan_target: what a wingman's planner steers toward ("relative-tgo-plan")
+PLAN_TARGETS = ("leader", "goal", "goal-wait", "goal-wait-track", "slot", "slot-clear")  # env.plan_target: what a wingman's planner steers toward ("relative-tgo-plan")
 SHIELD_ROLES = ("all", "leader", "wingmen")  # env.shield_roles: whose commands the geofence shield filters
 BACKWARDS = ("autograd", "fused", "compiled")  # how SacLearner computes gradients (sac.backward)
 # observation widths per layout: swarmctl.env.observations.obs_dim (10 for the paper's, 12-16 for the others)

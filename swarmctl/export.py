@@ -35,6 +35,7 @@ ROLES = ("leader", "wingman")
 TOLERANCE = 1e-5
 PLAN_TARGET_WORDS = {"leader": "leader", "goal": "goal",
                      "goal-wait": "goal, turned by the wait angle when early (swarmctl.env.observations.wait_angle)",
+                     "goal-wait-track": "goal, turned by the wait angle when early, to the side of the leader's track it is on",
                      "slot": "wingman's own formation slot Q_k while the leader flies, then the goal",
                      "slot-clear": "wingman's own formation slot Q_k while the leader flies and the slot is plan_margin clear of "
                                    "every zone rim, else the goal turned by the wait angle when early"}

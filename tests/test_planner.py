@@ -186,3 +186,18 @@ def test_slot_clear_falls_back_to_goal_wait_where_the_slot_is_near_a_zone():
     assert not np.allclose(rel["slot"][2], rel["goal-wait"][2], atol=0.1)
     to_goal = np.arctan2(1000.0, 3300.0)
     np.testing.assert_allclose(rel["slot-clear"][2], [np.cos(to_goal), np.sin(to_goal)], atol=1e-6)
+
+
+def test_goal_wait_track_waits_on_the_side_of_the_leaders_track_whatever_the_heading():
+    # the early wingman of the goal-wait test, heading north now: "goal-wait" turns its goal to the
+    # side it heads (left, +66.7 deg off the bearing), "goal-wait-track" to the side of the leader's
+    # track y = 4000 it is on (right, below it), as "goal-wait" did heading east; the late one is the same
+    place = scenario(obstacles=[], wingmen=[{"x": 5000.0, "y": 3000.0, "heading": np.pi / 2, "speed": 400.0},
+                                            {"x": 4700.0, "y": 4000.0, "heading": 0.0, "speed": 150.0}])
+    rel = {t: make_env(observation="relative-tgo-plan", wingmen=2, plan_target=t).reset(scenario=place)[0, :, 12:14]
+           for t in ("goal-wait", "goal-wait-track")}
+    bearing, wait = np.arctan2(1000.0, 3000.0), np.arccos(np.hypot(3000.0, 1000.0) / 20.0 / 400.0)
+    own = np.pi / 2
+    np.testing.assert_allclose(rel["goal-wait"][1], [np.cos(bearing + wait - own), np.sin(bearing + wait - own)], atol=1e-6)
+    np.testing.assert_allclose(rel["goal-wait-track"][1], [np.cos(bearing - wait - own), np.sin(bearing - wait - own)], atol=1e-6)
+    np.testing.assert_array_equal(rel["goal-wait-track"][[0, 2]], rel["goal-wait"][[0, 2]])

@@ -264,15 +264,20 @@ def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> No
     only while it keeps env.plan_margin off every zone rim, else as "goal-wait". With "goal-wait" an early wingman
     plans toward the goal turned by its wait angle
     (`wait_angle`, from the Eq. (16) t_go (k, N) in s of `_observe_tgo`) to the side it is
-    heading, so that its planned closing speed is the leader's."""
+    heading, so that its planned closing speed is the leader's; with "goal-wait-track" (session
+    39) to the side of the leader's track to the goal it is on, which does not flip while it turns."""
     pos = env.pos[rows]
     target = np.broadcast_to(env.goal[rows][:, None, :], pos.shape)  # (k, N, 2): the goal for every UAV
     heading = env.heading[rows]
     if env.cfg.plan_target == "leader":
         target = np.concatenate([target[:, :1], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
-    elif env.cfg.plan_target in ("goal-wait", "slot-clear"):
+    elif env.cfg.plan_target in ("goal-wait", "goal-wait-track", "slot-clear"):
         to_goal = target[:, 1:] - pos[:, 1:]  # (k, N - 1, 2) m
-        side = np.where(wrap_angle(heading[:, 1:] - np.arctan2(to_goal[..., 1], to_goal[..., 0])) < 0.0, -1.0, 1.0)
+        if env.cfg.plan_target == "goal-wait-track":  # the side of the leader's track to the goal the wingman is on
+            track, off = target[:, :1] - pos[:, :1], pos[:, 1:] - pos[:, :1]  # (k, 1, 2), (k, N - 1, 2) m
+            side = np.where(track[..., 0] * off[..., 1] - track[..., 1] * off[..., 0] < 0.0, -1.0, 1.0)
+        else:  # the side it is heading
+            side = np.where(wrap_angle(heading[:, 1:] - np.arctan2(to_goal[..., 1], to_goal[..., 0])) < 0.0, -1.0, 1.0)
         angle = side * wait_angle(norm2(to_goal), env.speed[rows][:, 1:], tgo[:, :1])
         turned = body_frame(to_goal, -angle)  # the goal vectors turned counter-clockwise by angle
         target = np.concatenate([target[:, :1], pos[:, 1:] + turned], axis=1)
