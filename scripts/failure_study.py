@@ -18,7 +18,8 @@ those of them that failed: a failure with an escapable start is the policy's.
 `--trace T` adds `traces`: for every wingman lost in a zone, its state 0, 1, ..., T s before
 the step it was lost (session 39): distance to the nearest zone rim and its slot's (m, < 0
 inside), |P - Q| and |P - L| (m), speed (m/s), its action, and where the layout has them the
-planner's cos / sin (planned - own heading) and the time-to-zone urgency (columns 12-14).
+planner's cos / sin (planned - own heading) and, where it has it, the time-to-zone urgency
+(columns 12-13 or 12-14).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import numpy as np
 import swarmctl.env.metrics as M
 from swarmctl.env import SwarmEnv
 from swarmctl.env.geometry import segment_distance
+from swarmctl.env.observations import PLAN_LAYOUTS, TTC_LAYOUTS
 from swarmctl.evaluation import chunk_plan
 from swarmctl.policy import load_policy
 from swarmctl.sweep import cell_env
@@ -83,7 +85,7 @@ def _traces(env: SwarmEnv, hist: list[tuple], trace_s: int, first: int) -> list[
     obs (n, N, D), action (n, N, 2), alive (n, N)) before each step; episodes numbered from first."""
     pos, speed, obs, action, alive = (np.stack(x) for x in zip(*hist))  # (T, n, N, ...)
     steps_per_s, out = round(1.0 / env.cfg.dt), []
-    plan = obs.shape[-1] > 14 or env.cfg.observation.startswith("relative-tgo-plan")
+    cols = 15 if env.cfg.observation in TTC_LAYOUTS else 14 if env.cfg.observation in PLAN_LAYOUTS else 0  # planner columns 12..
     for e, k in zip(*np.nonzero(_wingman_kinds(env)[..., 0])):  # lost in a zone
         k1, last = k + 1, int(np.flatnonzero(alive[:, e, k + 1]).max())
         for back in range(trace_s, -1, -1):
@@ -95,8 +97,8 @@ def _traces(env: SwarmEnv, hist: list[tuple], trace_s: int, first: int) -> list[
                    "slot_rim_m": round(float(slot_rim.min()), 1), "slot_m": round(float(np.linalg.norm(p - slot)), 1),
                    "leader_m": round(float(np.linalg.norm(p - pos[t, e, 0])), 1), "speed": round(float(speed[t, e, k1]), 1),
                    "action": [round(float(x), 3) for x in action[t, e, k1]]}
-            if plan:
-                rec["plan_cos_sin_ttc"] = [round(float(x), 3) for x in obs[t, e, k1, 12:15]]
+            if cols:
+                rec["plan_cos_sin_ttc"] = [round(float(x), 3) for x in obs[t, e, k1, 12:cols]]
             out.append(rec)
     return out
 

@@ -100,7 +100,7 @@ class EnvConfig:
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
     observation: str = "relative-tgo"  # one of OBSERVATIONS (widths and columns: swarmctl/env/observations.py, docs/model.md)
-    plan_target: str = "leader"  # "relative-tgo-plan" wingmen plan toward: "leader" (s30), "goal" (31), "goal-wait" (33), "slot", "slot-clear" (39)
+    plan_target: str = "leader"  # "relative-tgo-plan" wingmen plan toward: "leader" (s30), "goal" (31), "goal-wait" (33), "goal-wait-track", "slot", "slot-clear" (39)
     plan_margin: float = 150.0  # m the planner's path keeps from every zone rim ("relative-tgo-plan"; swarmctl/env/planner.py)
     plan_turn_cost: float = 0.0  # rad/rad: the planner's weight on a candidate's turn from own heading (0: nearest the bearing)
     goal_perturb: bool = False  # robustness test of Section 5.3.3

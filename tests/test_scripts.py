@@ -342,3 +342,15 @@ def test_shield_study_refuses_what_it_cannot_patch():
                 ["--roles-after", "5", "pilots", "train"], ["--roles-after", "5"], ["train"])
     for res in run_all([[sys.executable, str(ROOT / "scripts" / "shield_study.py"), *args] for args in bad_args]):
         assert res.returncode == 2 and res.stderr.startswith("error: ") and len(res.stderr.strip().splitlines()) == 1, res.args
+
+
+@pytest.mark.parametrize("ref, n_plan", [("masac-ca+", 0), ("masac-ca+-plan", 3)])
+def test_failure_trace_reports_the_planner_columns_only_where_the_layout_has_them(ref, n_plan):
+    # relative-plus (16 values) has the slot and nearest UAV at columns 10-15, no planner;
+    # relative-tgo-plan-ttc-plus has the planner's cos, sin and urgency at 12-14
+    from failure_study import study
+
+    r = study(ROOT / "runs" / "reference" / ref, wingmen=5, obstacles=10, perturb_goal=False, episodes=20, seed=3, shield=0.0,
+              trace=0)
+    assert r["traces"], "no wingman lost in a zone: pick another seed"
+    assert all(len(t.get("plan_cos_sin_ttc", [])) == n_plan for t in r["traces"])
