@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 23 groups x 5 seeds, some MADDPG runs fly to the timeouts)
+#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 34 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #   FORMATION_BOUND=0 scripts/reproduce.sh  # without the formation-keeping bound (step 4)
@@ -81,7 +81,10 @@ for seed in $SEEDS; do
          "masac-ca+-plan-slot masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot --episodes 1200 --set train.snapshot_every=400"  # wingmen plan toward their slots (session 39)
          "masac-ca+-plan-clear masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --episodes 1200 --set train.snapshot_every=400"  # ... while the slot is clear of the zones (session 39)
          "masac-ca+-plan-clear-1600 masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --episodes 1600 --set train.snapshot_every=400"  # the same to 1600 episodes (session 39 resumed the 1200-episode runs)
-         "masac-ca+-plan-track masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=goal-wait-track --episodes 1200 --set train.snapshot_every=400")  # early wingmen wait on their side of the leader's track (session 39)
+         "masac-ca+-plan-track masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=goal-wait-track --episodes 1200 --set train.snapshot_every=400"  # early wingmen wait on their side of the leader's track (session 39)
+         "masac-ca+-plan-hold masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=goal-wait-hold --episodes 1200 --set train.snapshot_every=400"  # ... on the side they head, held (session 40)
+         "masac-ca+-plan-saturate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400"  # a plan behind reads a full turn to its side (session 40)
+         "masac-ca-plan-saturate masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400")  # the same for masac-ca-plan (session 40)
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"
@@ -123,6 +126,18 @@ swarmctl plot "$OUT/masac-ca+-plan-s$plusplan" --kind trajectory --label table4 
 shield=$(python scripts/results.py "$OUT" --json | python -c 'import json,sys; print(json.load(sys.stdin)["masac-ca-shield"]["best_seed"])')
 swarmctl plot "$OUT/masac-ca-shield-s$shield" --kind trajectory --label robust-shield --cell w3-o10 --out docs/figures/trajectory-masac-ca-shield.png
 python scripts/ship_reference.py "$OUT"
+# The planner references flown with the plan's sine saturated behind the UAV (env.plan_saturate,
+# session 40; trained without it), shipped beside them as <name>-sat and evaluated afresh.
+for name in masac-ca-plan masac-ca+-plan; do
+  python scripts/ship_reference.py --copy "runs/reference/$name" "$name-sat" --flown-with env.plan_saturate=true
+  ref="runs/reference/$name-sat"
+  swarmctl eval --run "$ref" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label table4 --json > /dev/null
+  swarmctl eval --run "$ref" --wingmen 1,3 --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust --json > /dev/null
+  swarmctl eval --run "$ref" --wingmen 1,3 --obstacles 10 --perturb-goal --shield 2 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust-shield --json > /dev/null
+  swarmctl eval --run "$ref" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label sweep --json > /dev/null
+  swarmctl eval --run "$ref" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation --json > /dev/null
+  swarmctl eval --run "$ref" --wingmen 1,3 --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation-robust --json > /dev/null
+done
 
 # 4. How much formation keeping a wingman can reach behind the shipped leader (docs/results.md,
 #    item 3 of the discussion; session 17): a planner that knows the leader's future path.

@@ -1,6 +1,7 @@
 """Copy the best run of each algorithm to runs/reference/<name>/ (small: no replay, actors only).
 
     python scripts/ship_reference.py runs/repro [--replace]
+    python scripts/ship_reference.py --copy RUN NAME [--flown-with env.key=value ...]
 
 The best run is the one with the highest mean MSR over the rows of its validation evaluations
 (eval seed 9001, not the reported 2026: Table 4's rows and, where the group has them, the
@@ -12,14 +13,21 @@ masac-ca, and each shipped group is pooled with its runs from before session 22'
 replaced only by a better run on the validation evaluations both carry (ties: higher mean
 FKR), so re-running this on a folder with fewer groups never ships a worse policy; `--replace`
 ships the folder's best regardless.
+
+`--copy RUN NAME` ships one run as runs/reference/NAME; with `--flown-with` (session 40) the
+copy is flown under those env settings (`swarmctl.store.reference.write_reference`), e.g. a
+policy trained with the planner's plain sine flown with `env.plan_saturate=true`; its stored
+evaluations are left out (evaluate the copy afresh).
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 import h5py
 from results import VALIDATION, best_seed, collect, run_score  # scripts/results.py
 
+from swarmctl.errors import SwarmctlError
 from swarmctl.store.evalstore import load_evals
 from swarmctl.store.reference import write_reference
 
@@ -27,7 +35,7 @@ NOT_SHIPPED = ("random", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", 
                "masac-ca-mixed", "masac-ca-dtgo", "masac-ca+-s8", "masac", "maddpg",
                "masac-ca+-plan5", "masac-ca+-plan-gate", "masac-ca+-plan-1600",
                "masac-ca+-plan-slot", "masac-ca+-plan-clear", "masac-ca+-plan-clear-1600",
-               "masac-ca+-plan-track")  # nothing to ship; ablations, old baselines
+               "masac-ca+-plan-track", "masac-ca+-plan-hold", "masac-ca+-plan-saturate", "masac-ca-plan-saturate")  # nothing to ship; ablations, old baselines
 SHIP_AS = {"masac-defaults": "masac", "maddpg-defaults": "maddpg", "masac-ca-floor1": "masac-ca", "masac-ca+-floor1": "masac-ca+",
            "masac-defaults-floor1": "masac", "maddpg-defaults-floor1": "maddpg",
            "masac-ca-plan-ttc": "masac-ca-plan", "masac-ca-plan-1200": "masac-ca-plan"}  # group -> runs/reference/<name>
@@ -59,10 +67,23 @@ def compare(a: dict, b: dict) -> tuple[tuple[float, float] | None, tuple[float, 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("root", type=Path)
+    ap.add_argument("root", type=Path, nargs="?")
     ap.add_argument("--dest", type=Path, default=Path("runs/reference"))
     ap.add_argument("--replace", action="store_true", help="ship the folder's best even where the shipped run is better")
+    ap.add_argument("--copy", nargs=2, metavar=("RUN", "NAME"), help="ship RUN as DEST/NAME")
+    ap.add_argument("--flown-with", nargs="+", default=[], metavar="env.key=value", help="with --copy: fly the copy so")
     args = ap.parse_args()
+    if args.copy:
+        try:
+            write_reference(Path(args.copy[0]), args.dest / args.copy[1], flown_with=args.flown_with)
+        except SwarmctlError as err:
+            print(f"error: {err}", file=sys.stderr)
+            raise SystemExit(2) from None
+        print(f"{args.copy[1]}: {args.copy[0]} -> {args.dest / args.copy[1]}" + (f" flown with {'; '.join(args.flown_with)}"
+                                                                                  if args.flown_with else ""))
+        return
+    if args.root is None:
+        ap.error("give a folder of runs, or --copy RUN NAME")
     best: dict[str, tuple[str, dict]] = {}  # name -> (run dir, its evals)
     for algo, runs in collect(args.root).items():
         seed = best_seed(runs)

@@ -38,7 +38,7 @@ SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applie
 REWARDS = ("masac-ca", "masac-ca+", "masac")
 OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan", "relative-tgo-plan-ttc",
                 "relative-tgo-plan-ttc-plus")
-PLAN_TARGETS = ("leader", "goal", "goal-wait", "goal-wait-track", "slot", "slot-clear")  # env.plan_target: what a wingman's planner steers toward ("relative-tgo-plan")
+PLAN_TARGETS = ("leader", "goal", "goal-wait", "goal-wait-track", "goal-wait-hold", "slot", "slot-clear")  # env.plan_target: what a wingman's planner steers toward ("relative-tgo-plan")
 SHIELD_ROLES = ("all", "leader", "wingmen")  # env.shield_roles: whose commands the geofence shield filters
 BACKWARDS = ("autograd", "fused", "compiled")  # how SacLearner computes gradients (sac.backward)
 # observation widths per layout: swarmctl.env.observations.obs_dim (10 for the paper's, 12-16 for the others)
@@ -100,9 +100,10 @@ class EnvConfig:
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
     observation: str = "relative-tgo"  # one of OBSERVATIONS (widths and columns: swarmctl/env/observations.py, docs/model.md)
-    plan_target: str = "leader"  # "relative-tgo-plan" wingmen plan toward: "leader" (s30), "goal" (31), "goal-wait" (33), "goal-wait-track", "slot", "slot-clear" (39)
+    plan_target: str = "leader"  # "relative-tgo-plan" wingmen plan toward: "leader" (s30), "goal" (31), "goal-wait" (33), "goal-wait-track", "slot", "slot-clear" (39), "goal-wait-hold" (40)
     plan_margin: float = 150.0  # m the planner's path keeps from every zone rim ("relative-tgo-plan"; swarmctl/env/planner.py)
     plan_turn_cost: float = 0.0  # rad/rad: the planner's weight on a candidate's turn from own heading (0: nearest the bearing)
+    plan_saturate: bool = False  # a planned heading behind the UAV (more than 90 deg off) reads sin = +-1, the turn's side (s40)
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)
     goal_perturb_end: int = 180  # last perturbed frame (step)

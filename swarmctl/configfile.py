@@ -93,9 +93,17 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -
             raise ConfigError("", f"cannot read config file {path}: {err}") from None
         except tomllib.TOMLDecodeError as err:
             raise ConfigError("", f"config file {path} is not valid TOML: {err}") from None
-    for text in overrides:  # merged into the file's values first and validated together, so their order does not matter
-        _deep_update(data, _parse_override(text))
+    apply_overrides(data, overrides)  # merged into the file's values first and validated together, so their order does not matter
     return _merge(Config(), data, "")
+
+
+def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """Merge `section.key=value` overrides into the nested config dict `data` (in place, later
+    ones win; not validated: `config_from_dict` does that) and return it. ConfigError for an
+    override that is not `section.key=value`."""
+    for text in overrides:
+        _deep_update(data, _parse_override(text))
+    return data
 
 
 def _deep_update(dst: dict[str, Any], src: dict[str, Any]) -> None:

@@ -36,6 +36,7 @@ TOLERANCE = 1e-5
 PLAN_TARGET_WORDS = {"leader": "leader", "goal": "goal",
                      "goal-wait": "goal, turned by the wait angle when early (swarmctl.env.observations.wait_angle)",
                      "goal-wait-track": "goal, turned by the wait angle when early, to the side of the leader's track it is on",
+                     "goal-wait-hold": "goal, turned by the wait angle when early, to the side it is heading, held until its heading passes the other side's target",
                      "slot": "wingman's own formation slot Q_k while the leader flies, then the goal",
                      "slot-clear": "wingman's own formation slot Q_k while the leader flies and the slot is plan_margin clear of "
                                    "every zone rim, else the goal turned by the wait angle when early"}
@@ -144,7 +145,9 @@ def policy_manifest(policy, fmt: str, files: dict[str, str]) -> dict:
                                                            f"for wingmen toward the {PLAN_TARGET_WORDS[env.plan_target]}; "
                                                            f"{env.plan_margin:g} m clear of every zone rim"
                                                            + (f"; turn cost {env.plan_turn_cost:g} rad per rad of turn"
-                                                              if env.plan_turn_cost else "") + ")"}
+                                                              if env.plan_turn_cost else "") + ")"
+                                                           + ("; plan_sin is +-1 (the turn's side) where plan_cos < 0"
+                                                              if env.plan_saturate else "")}
     extras["relative-tgo-plan-ttc"] = extras["relative-tgo-plan"] | {"plan_ttc": "1 - t / "
                                                                      f"{TTC_CAP:g} s clipped to [0, 1], t the time until the UAV, "
                                                                      f"flying straight on, comes within {env.plan_margin:g} m of a zone rim"}

@@ -85,6 +85,7 @@ def _gather(run: RunFile, h5: Path, bins: int) -> dict:
     info = {
         "path": str(h5), "format": str(f.attrs.get("format")), "swarmctl_version": str(f.attrs.get("swarmctl_version")),
         "created": str(f.attrs.get("created")), "algo": run.algo,
+        "flown_with": str(f.attrs["flown_with"]) if "flown_with" in f.attrs else None,  # a reference flown under other env settings
         "config": {"wingmen": cfg.env.wingmen, "obstacles": cfg.env.obstacles, "obstacles_max": cfg.env.obstacles_max, "dt": cfg.env.dt, "scenario": cfg.env.scenario,
                    "reward": cfg.env.reward, "episodes_target": cfg.train.episodes, "seed": cfg.train.seed,
                    "updates_per_step": cfg.train.updates_per_step, "batch_size": cfg.sac.batch_size, "gamma": cfg.sac.gamma,

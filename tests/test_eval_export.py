@@ -24,6 +24,7 @@ KEYS = {"wingmen", "obstacles", "episodes", "msr", "fkr", "fkr_leader_distance",
         "wingmen_lost"}
 runner = CliRunner()
 REFERENCE = Path(__file__).resolve().parents[1] / "runs" / "reference"
+CONFIGS = REFERENCE.parents[1] / "configs"
 
 
 def cli(*args):
@@ -263,6 +264,20 @@ def test_every_plan_target_is_described_in_the_export_manifest():
     assert set(PLAN_TARGET_WORDS) == set(PLAN_TARGETS)
 
 
+def test_export_manifest_says_when_the_plan_sine_saturates(tmp_path):
+    # env.plan_saturate (session 40) changes what plan_sin means: policy.json says so, and not without it
+    words = {}
+    for sat in ("false", "true"):
+        run, out = tmp_path / f"run-{sat}", tmp_path / f"st-{sat}"
+        result = cli("train", "--episodes", "1", "--run", str(run), "--config", str(CONFIGS / "planner.toml"),
+                     "--set", "env.max_steps=20", "--set", f"env.plan_saturate={sat}")
+        assert result.exit_code == 0, result.output
+        result = cli("export", "--run", str(run), "--format", "safetensors", "--out", str(out))
+        assert result.exit_code == 0, result.output
+        words[sat] = json.loads((out / "policy.json").read_text())["observation"]["normalisation"]["plan_cos, plan_sin"]
+    assert "where plan_cos < 0" not in words["false"] and "plan_sin is +-1 (the turn's side) where plan_cos < 0" in words["true"]
+
+
 def test_export_torchscript_and_safetensors_load_in_their_runtimes(run_dir, tmp_path):
     import torch
     from safetensors.numpy import load_file
@@ -306,6 +321,33 @@ def test_reference_copy_is_small_evaluable_and_not_resumable(run_dir, tmp_path):
     assert cli("export", "--run", str(ref), "--format", "onnx", "--out", str(tmp_path / "o")).exit_code == 0
     result = cli("train", "--resume", "--run", str(ref), "--episodes", "6")
     assert result.exit_code == 2 and "policy-only" in result.output
+
+
+def test_reference_flown_with_env_settings(run_dir, tmp_path):
+    # session 40: a reference copy flown under changed env settings carries them in every config
+    # it holds, keeps the trained one, drops the evaluations flown without them, and flies exactly
+    # as the original run does with those settings (here the shield, which `eval --shield` also sets)
+    from swarmctl.errors import SwarmctlError
+    from swarmctl.store.reference import write_reference
+
+    eval_json("--run", str(run_dir), "--episodes", "1", "--dt", "1", "--label", "before")
+    ref = tmp_path / "reference" / "shielded"
+    write_reference(run_dir, ref, flown_with=["env.shield_horizon=2", "env.shield_fraction=1.0"])
+    assert load_policy(ref).cfg.env.shield_horizon == 2.0
+    assert "shield_horizon = 2.0" in (ref / "config.toml").read_text()
+    with h5py.File(ref / "run.h5", "r") as f, h5py.File(run_dir / "run.h5", "r") as g:
+        assert "eval" not in f and "eval" in g
+        assert f.attrs["flown_with"] == "env.shield_horizon=2; env.shield_fraction=1.0"
+        assert f.attrs["trained_config_toml"] == g.attrs["config_toml"] != f.attrs["config_toml"]
+    shown = cli("inspect", str(ref))
+    assert shown.exit_code == 0 and "flown with" in shown.output and "env.shield_horizon=2" in " ".join(shown.output.split())
+    args = ("--episodes", "2", "--obstacles", "2", "--dt", "1", "--no-save")
+    assert eval_json("--run", str(ref), *args) == eval_json("--run", str(run_dir), *args, "--shield", "2")
+    for bad, words in ((["train.episodes=5"], "env.* settings only"), (["env.observation=paper"], "observation's width"),
+                       (["env.plan_sat=1"], "env.plan_sat: unknown config key")):
+        with pytest.raises(SwarmctlError, match=words.replace("*", r"\*")):
+            write_reference(run_dir, ref, flown_with=bad)
+        assert load_policy(ref).cfg.env.shield_horizon == 2.0  # the copy there is left as it was
 
 
 @pytest.mark.parametrize("ref", sorted(p.parent.parent.name for p in REFERENCE.glob("*/checkpoints/latest.pt")))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from swarmctl.env.geometry import wrap_angle
-from swarmctl.env.observations import OBS_BOUND, obs_fields, wait_angle
+from swarmctl.env.observations import OBS_BOUND, hold_side, obs_fields, wait_angle
 from swarmctl.env.planner import PLAN_MARGIN, PLAN_MIN_REACH, PLAN_REACH, planned_heading, time_to_zone
 from tests.helpers import make_env, scenario
 
@@ -201,3 +201,56 @@ def test_goal_wait_track_waits_on_the_side_of_the_leaders_track_whatever_the_hea
     np.testing.assert_allclose(rel["goal-wait"][1], [np.cos(bearing + wait - own), np.sin(bearing + wait - own)], atol=1e-6)
     np.testing.assert_allclose(rel["goal-wait-track"][1], [np.cos(bearing - wait - own), np.sin(bearing - wait - own)], atol=1e-6)
     np.testing.assert_array_equal(rel["goal-wait-track"][[0, 2]], rel["goal-wait"][[0, 2]])
+
+
+def test_hold_side_keeps_its_side_until_the_heading_passes_the_other_sides_target():
+    # held: none yet (takes the heading's side), +1 with the heading 10 deg right of the bearing
+    # (kept: -10 deg is not beyond the other target at -30 deg), +1 at -40 deg (flips), -1 at +20 deg
+    # (kept), and with no wait (not early) the heading's side as "goal-wait" has it
+    held = np.array([[0.0, 1.0, 1.0, -1.0, 1.0]])
+    side = np.array([[-1.0, -1.0, -1.0, 1.0, -1.0]])
+    err = np.radians([[-5.0, -10.0, -40.0, 20.0, -1.0]])
+    wait = np.radians([[30.0, 30.0, 30.0, 30.0, 0.0]])
+    np.testing.assert_array_equal(hold_side(held, side, err, wait), [[-1.0, 1.0, -1.0, -1.0, -1.0]])
+
+
+def test_goal_wait_hold_does_not_flip_when_the_heading_crosses_the_bearing():
+    # the early wingman of the goal-wait test (bearing 18.4 deg, wait angle 66.7 deg) heading east
+    # waits to the right; turned to 10 deg left of its bearing, "goal-wait" flips its target to the
+    # left, "goal-wait-hold" keeps the right; turned past the left target it flips; a new episode forgets
+    place = scenario(obstacles=[], wingmen=[{"x": 5000.0, "y": 3000.0, "heading": 0.0, "speed": 400.0},
+                                            {"x": 4700.0, "y": 4000.0, "heading": 0.0, "speed": 150.0}])
+    bearing, wait = np.arctan2(1000.0, 3000.0), np.arccos(np.hypot(3000.0, 1000.0) / 20.0 / 400.0)
+    envs = {t: make_env(observation="relative-tgo-plan", wingmen=2, plan_target=t, auto_reset=False)
+            for t in ("goal-wait", "goal-wait-hold")}
+    first = {t: e.reset(scenario=place)[0, :, 12:14] for t, e in envs.items()}
+    np.testing.assert_array_equal(first["goal-wait-hold"], first["goal-wait"])
+    np.testing.assert_array_equal(envs["goal-wait-hold"].wait_side, [[-1.0, 1.0]])  # the late one heads at the goal: err 0, +1
+    planned = {}
+    for own in (bearing + np.radians(10.0), bearing + wait + np.radians(5.0)):
+        for t, e in envs.items():
+            e.heading[0, 1] = own
+            planned[t] = np.arctan2(*e._observe()[0, 1, 12:14][::-1]) + own  # planned heading, rad
+        np.testing.assert_allclose(wrap_angle(planned["goal-wait"] - bearing), wait, atol=1e-6)  # left, both times
+        kept = own < bearing + wait
+        np.testing.assert_allclose(wrap_angle(planned["goal-wait-hold"] - bearing), -wait if kept else wait, atol=1e-6)
+    assert envs["goal-wait-hold"].wait_side[0, 0] == 1.0
+    envs["goal-wait-hold"].reset(scenario=place)
+    assert envs["goal-wait-hold"].wait_side[0, 0] == -1.0
+
+
+def test_plan_saturate_reads_a_heading_behind_as_a_full_turn_to_its_side():
+    # no zone, goal due east. The leader heads 180 - 17.2 deg (west-north-west): its planned heading
+    # (the bearing, 0) is 162.8 deg to its right: cos -0.955, sin -0.296, and with env.plan_saturate
+    # sin -1 (turn right at full strength, the planner's arc's side); mirrored heading, +1. The
+    # wingman heads at the goal: cos 1, sin 0 either way; every other column is unchanged.
+    for own, side in ((np.pi - 0.3, -1.0), (-(np.pi - 0.3), 1.0)):
+        place = scenario(obstacles=[], leader={"x": 5000.0, "y": 4000.0, "heading": own, "speed": 150.0},
+                         wingmen=[{"x": 4700.0, "y": 4000.0, "heading": 0.0, "speed": 150.0}])
+        plain = make_env(observation="relative-tgo-plan-ttc", plan_target="goal").reset(scenario=place)[0]
+        sat = make_env(observation="relative-tgo-plan-ttc", plan_target="goal", plan_saturate=True).reset(scenario=place)[0]
+        np.testing.assert_allclose(plain[0, 12:14], [-np.cos(0.3), side * np.sin(0.3)], atol=1e-6)
+        np.testing.assert_allclose(sat[0, 12:14], [-np.cos(0.3), side], atol=1e-6)
+        np.testing.assert_allclose(sat[1, 12:14], [1.0, 0.0], atol=1e-6)
+        np.testing.assert_array_equal(np.delete(sat, 13, axis=1), np.delete(plain, 13, axis=1))
+        np.testing.assert_array_equal(sat[1], plain[1])

@@ -56,6 +56,8 @@ def render(info: dict, console: Console) -> None:
     if info["fragments"]:
         head.add_row("workers", f"{info['fragments']} fragments, {len(info['restarts'])} restarts")
     head.add_row("created", f"{info['created']} by swarmctl {info['swarmctl_version']}")
+    if info.get("flown_with"):
+        head.add_row("flown with", f"{info['flown_with']} (trained without; the trained config is run.h5's trained_config_toml)")
     console.print(head)
     if p["bins"]:
         t = Table(title="training progress")

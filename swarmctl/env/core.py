@@ -111,6 +111,7 @@ class SwarmEnv:
         self.arrived = np.zeros((n, N), dtype=bool)
         self.arrive_step = np.full((n, N), -1, dtype=np.int64)
         self.stagnation = np.zeros((n, N))
+        self.wait_side = np.zeros((n, N - 1))  # env.plan_target = "goal-wait-hold": each wingman's held side (-1, 0 unset, +1)
         self.t = np.zeros(n, dtype=np.int64)
         self.done = np.zeros(n, dtype=bool)
         self.shielded = np.ones(n, dtype=bool)  # episodes the shield flies (env.shield_fraction)
@@ -151,6 +152,7 @@ class SwarmEnv:
         self.arrived[idx] = False
         self.arrive_step[idx] = -1
         self.stagnation[idx] = 0.0
+        self.wait_side[idx] = 0.0
         self.t[idx] = 0
         self.done[idx] = False
         self.stats.clear(idx)

@@ -31,7 +31,9 @@ cosine and sine of the local planner's heading (swarmctl.env.planner: around the
 the goal for the leader; for a wingman toward the leader, the goal, or with env.plan_target =
 "goal-wait" the goal turned by the angle that makes an early wingman arrive with the leader,
 `wait_angle`, or with "slot" its own formation slot until the leader has arrived, with
-"slot-clear" only while the slot is env.plan_margin clear of the zones) minus the UAV's own heading.
+"slot-clear" only while the slot is env.plan_margin clear of the zones) minus the UAV's own heading;
+with env.plan_saturate (session 40) the sine reads +-1, the planner's turn side, where the plan
+is behind the UAV (cosine < 0), since the sine alone fades to 0 there.
 
 "relative-tgo-plan-ttc" (not in the paper, session 34): "relative-tgo-plan" and one more value
 for every UAV, how soon it must turn: 1 - t / TTC_CAP, t the time (s) until, flying straight
@@ -265,20 +267,27 @@ def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> No
     plans toward the goal turned by its wait angle
     (`wait_angle`, from the Eq. (16) t_go (k, N) in s of `_observe_tgo`) to the side it is
     heading, so that its planned closing speed is the leader's; with "goal-wait-track" (session
-    39) to the side of the leader's track to the goal it is on, which does not flip while it turns."""
+    39) to the side of the leader's track to the goal it is on, which does not flip while it turns;
+    with "goal-wait-hold" (session 40) to the side it is heading, held (`hold_side`, state in
+    env.wait_side (n_envs, N - 1)) until its heading passes the other side's wait target."""
     pos = env.pos[rows]
     target = np.broadcast_to(env.goal[rows][:, None, :], pos.shape)  # (k, N, 2): the goal for every UAV
     heading = env.heading[rows]
     if env.cfg.plan_target == "leader":
         target = np.concatenate([target[:, :1], np.broadcast_to(pos[:, :1], pos[:, 1:].shape)], axis=1)
-    elif env.cfg.plan_target in ("goal-wait", "goal-wait-track", "slot-clear"):
+    elif env.cfg.plan_target in ("goal-wait", "goal-wait-track", "goal-wait-hold", "slot-clear"):
         to_goal = target[:, 1:] - pos[:, 1:]  # (k, N - 1, 2) m
+        wait = wait_angle(norm2(to_goal), env.speed[rows][:, 1:], tgo[:, :1])  # (k, N - 1) rad
         if env.cfg.plan_target == "goal-wait-track":  # the side of the leader's track to the goal the wingman is on
             track, off = target[:, :1] - pos[:, :1], pos[:, 1:] - pos[:, :1]  # (k, 1, 2), (k, N - 1, 2) m
             side = np.where(track[..., 0] * off[..., 1] - track[..., 1] * off[..., 0] < 0.0, -1.0, 1.0)
         else:  # the side it is heading
-            side = np.where(wrap_angle(heading[:, 1:] - np.arctan2(to_goal[..., 1], to_goal[..., 0])) < 0.0, -1.0, 1.0)
-        angle = side * wait_angle(norm2(to_goal), env.speed[rows][:, 1:], tgo[:, :1])
+            err = wrap_angle(heading[:, 1:] - np.arctan2(to_goal[..., 1], to_goal[..., 0]))  # (k, N - 1) rad
+            side = np.where(err < 0.0, -1.0, 1.0)
+            if env.cfg.plan_target == "goal-wait-hold":
+                side = hold_side(env.wait_side[rows], side, err, wait)
+                env.wait_side[rows] = side
+        angle = side * wait
         turned = body_frame(to_goal, -angle)  # the goal vectors turned counter-clockwise by angle
         target = np.concatenate([target[:, :1], pos[:, 1:] + turned], axis=1)
     if env.cfg.plan_target in ("slot", "slot-clear"):  # Q_k = L + D (cos a_k, sin a_k) while the leader flies
@@ -295,6 +304,21 @@ def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> No
     rel = plan - heading
     out[..., 12] = np.cos(rel)
     out[..., 13] = np.sin(rel)
+    if env.cfg.plan_saturate:  # behind the UAV: the side of the turn at full strength (sin alone fades to 0 at 180 deg)
+        np.copyto(out[..., 13], np.where(np.sin(rel) < 0.0, -1.0, 1.0), where=out[..., 12] < 0.0)
+
+
+def hold_side(held: np.ndarray, side: np.ndarray, err: np.ndarray, wait: np.ndarray) -> np.ndarray:
+    """env.plan_target = "goal-wait-hold" (session 40): the side (+1 counter-clockwise, -1) of the
+    bearing to the goal toward which an early wingman waits, with hysteresis. `held` (k, K) the
+    side kept so far (0: none yet, a fresh episode), `side` (k, K) the side it is heading now,
+    `err` (k, K) its heading minus the bearing to the goal (rad, wrapped), `wait` (k, K) its wait
+    angle (rad, `wait_angle`). The held side is kept until the heading lies beyond the other
+    side's wait target (err * held < -wait): a heading that crosses the bearing to the goal no
+    longer flips the target from one side to the other ("goal-wait" does, and a fast early
+    wingman flying near the bearing loops)."""
+    flip = (held == 0.0) | (err * held < -wait)
+    return np.where(flip, side, held)
 
 
 def wait_angle(dist: np.ndarray, speed: np.ndarray, tgo_leader: np.ndarray) -> np.ndarray:

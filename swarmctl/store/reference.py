@@ -10,6 +10,8 @@ refuses it (there is nothing to resume from).
 from __future__ import annotations
 
 import shutil
+import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 
 import h5py
@@ -20,13 +22,22 @@ from swarmctl.errors import SwarmctlError
 from swarmctl.store.checkpoints import load_checkpoint, save_checkpoint
 
 
-def write_reference(run_dir: Path, out: Path, *, which: str = "latest") -> None:
+def write_reference(run_dir: Path, out: Path, *, which: str = "latest", flown_with: Sequence[str] = ()) -> None:
     """Copy run `run_dir` to `out` (replaced): run.h5 minus `/replay`, config.toml, and
-    checkpoints/latest.pt holding only meta, counters and the actors' weights."""
+    checkpoints/latest.pt holding only meta, counters and the actors' weights.
+
+    `flown_with`: `env.key=value` overrides (as `--set`) under which the copy is flown, e.g.
+    `env.plan_saturate=true` (session 40): the copy's config (checkpoint, run.h5, config.toml)
+    carries them, run.h5 keeps the trained config as attribute `trained_config_toml` and the
+    overrides as `flown_with`, and the run's stored evaluations (flown without them) are left
+    out. Only `env.*` keys that keep the observation's width; SwarmctlError otherwise."""
     from swarmctl.policy import load_policy
 
     policy = load_policy(run_dir, which)
     ck = load_checkpoint(run_dir / "checkpoints" / f"{which}.pt")
+    meta, trained = dict(ck["meta"]), str(ck["meta"]["config_toml"])
+    if flown_with:
+        meta["config_toml"] = _flown_config(trained, flown_with, policy.cfg)
     if out.exists():
         shutil.rmtree(out)
     (out / "checkpoints").mkdir(parents=True)
@@ -35,11 +46,30 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest") -> None:
         for key, value in src.attrs.items():
             dst.attrs[key] = value
         for name in src:
-            if name != "replay":
+            if name != "replay" and not (flown_with and name == "eval"):
                 _copy_compressed(src[name], dst.create_group(name))
-    if (run_dir / "config.toml").exists():
+        if flown_with:
+            dst.attrs["config_toml"], dst.attrs["trained_config_toml"] = meta["config_toml"], trained
+            dst.attrs["flown_with"] = "; ".join(flown_with)
+    if flown_with:
+        (out / "config.toml").write_text(meta["config_toml"])
+    elif (run_dir / "config.toml").exists():
         shutil.copy2(run_dir / "config.toml", out / "config.toml")
-    save_policy_only(out / "checkpoints" / "latest.pt", ck["meta"], ck["counters"], policy.policy_state() or {})
+    save_policy_only(out / "checkpoints" / "latest.pt", meta, ck["counters"], policy.policy_state() or {})
+
+
+def _flown_config(trained_toml: str, overrides: Sequence[str], cfg) -> str:
+    """The TOML of the trained config `trained_toml` (Config `cfg`) with `env.*` overrides applied."""
+    from swarmctl.configfile import apply_overrides, config_from_dict, to_toml
+    from swarmctl.env.observations import obs_dim
+
+    for text in overrides:
+        if not text.startswith("env."):
+            raise SwarmctlError(f"a reference can be flown with env.* settings only, got {text!r}")
+    flown = config_from_dict(apply_overrides(tomllib.loads(trained_toml), overrides))  # ConfigError (a SwarmctlError naming the key) for an unknown key or bad value
+    if obs_dim(flown.env.observation) != obs_dim(cfg.env.observation):
+        raise SwarmctlError(f"{', '.join(overrides)} changes the observation's width: the actors cannot fly it")
+    return to_toml(flown)
 
 
 def save_policy_only(path: Path, meta: dict, counters: dict, state: dict[str, np.ndarray]) -> None:
