@@ -89,6 +89,25 @@ def load_policy(run_dir: Path, which: str = "latest", *, averaged: bool = True) 
     return LoadedPolicy(cfg, learner, str(path), int(ck["counters"]["episodes"]))
 
 
+def flown_with(policy: LoadedPolicy, overrides: list[str] | tuple[str, ...]) -> LoadedPolicy:
+    """`policy` (same actors) flown under `env.key=value` overrides (as `--set`, e.g.
+    `env.plan_saturate=true`, session 40). Only `env.*` keys, and none that changes the
+    observation's width (the actors could not read it); SwarmctlError (one line, naming the
+    override or key) otherwise, or for an unknown key or bad value."""
+    from dataclasses import replace
+
+    from swarmctl.configfile import apply_overrides, to_dict
+    from swarmctl.env.observations import obs_dim
+
+    for text in overrides:
+        if not text.strip().startswith("env."):
+            raise SwarmctlError(f"a policy can be flown with env.* settings only, got {text!r}")
+    cfg = config_from_dict(apply_overrides(to_dict(policy.cfg), overrides))  # ConfigError names the key
+    if obs_dim(cfg.env.observation) != obs_dim(policy.cfg.env.observation):
+        raise SwarmctlError(f"{', '.join(overrides)} changes the observation's width: the actors cannot fly it")
+    return replace(policy, cfg=cfg)
+
+
 def snapshots(run_dir: Path) -> list[int]:
     """The episode counts of run `run_dir`'s policy snapshots (checkpoints/snapshots/ep<N>.pt,
     `train.snapshot_every`), ascending; [] if none."""

@@ -350,6 +350,27 @@ def test_reference_flown_with_env_settings(run_dir, tmp_path):
         assert load_policy(ref).cfg.env.shield_horizon == 2.0  # the copy there is left as it was
 
 
+def test_eval_set_flies_a_run_under_env_settings(tmp_path):
+    # `swarmctl eval --set env.plan_saturate=true` on the plain planner reference flies exactly as
+    # the -sat copy shipped with that setting (session 40), stores the setting with the
+    # evaluation, and refuses what the actors cannot fly (one line, exit 2, run.h5 untouched)
+    plain, sat = tmp_path / "plain", tmp_path / "sat"
+    shutil.copytree(REFERENCE / "masac-ca+-plan", plain)
+    shutil.copytree(REFERENCE / "masac-ca+-plan-sat", sat)
+    args = ("--episodes", "3", "--wingmen", "2", "--obstacles", "3", "--dt", "1", "--seed", "5")
+    flown = eval_json("--run", str(plain), *args, "--set", "env.plan_saturate=true", "--label", "flown")
+    assert flown == eval_json("--run", str(sat), *args, "--no-save")
+    assert flown != eval_json("--run", str(plain), *args, "--no-save")  # the setting changes these episodes
+    with h5py.File(plain / "run.h5", "r") as f:
+        assert f["eval/flown"].attrs["flown_with"] == "env.plan_saturate=true"
+    before = tree_digest(plain)
+    for bad, words in (("train.episodes=3", "env.* settings only"), ("env.observation=paper", "observation's width"),
+                       ("env.nokey=1", "env.nokey: unknown config key"), ("env.plan_saturate", "section.key=value")):
+        result = cli("eval", "--run", str(plain), "--episodes", "1", "--set", bad)
+        assert result.exit_code == 2 and words in result.output and len(result.output.strip().splitlines()) == 1, result.output
+    assert tree_digest(plain) == before
+
+
 @pytest.mark.parametrize("ref", sorted(p.parent.parent.name for p in REFERENCE.glob("*/checkpoints/latest.pt")))
 def test_shipped_reference_runs_evaluate(ref, tmp_path):
     copy = tmp_path / ref  # evaluate a copy: the test must not write into the repository

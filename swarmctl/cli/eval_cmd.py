@@ -35,9 +35,11 @@ def eval_(
     label: Optional[str] = typer.Option(None, "--label", help="Name under /eval in run.h5 (default from the options)."),
     save: bool = typer.Option(True, "--save/--no-save", help="Store the results under /eval in run.h5 (--no-save: print only)."),
     as_json: bool = typer.Option(False, "--json", help="Print the results as a JSON list."),
+    sets: Optional[list[str]] = typer.Option(None, "--set", help="env.key=value: fly the policy under this env setting "
+                                             "(e.g. env.plan_saturate=true; repeatable; stored with the evaluation)."),
 ) -> None:
     """Evaluate a trained policy (deterministic) on a grid of wingmen x obstacle counts."""
-    from swarmctl.policy import load_policy, random_policy
+    from swarmctl.policy import flown_with, load_policy, random_policy
     from swarmctl.sweep import evaluate_grid, grid, parse_counts
 
     if (run is None) == (policy is None):
@@ -58,6 +60,8 @@ def eval_(
         fail(f"--actor must be one of {', '.join(ACTORS)}, got {actor!r}")
     with user_errors():
         pol = load_policy(run, checkpoint, averaged=actor == "averaged") if run is not None else random_policy()
+        if sets:
+            pol = flown_with(pol, sets)
         ks = parse_counts(wingmen, "--wingmen", minimum=1) if wingmen else [pol.cfg.env.wingmen]
         ms = parse_counts(obstacles, "--obstacles", minimum=0)
         shield_on = pol.cfg.env.shield_horizon if shield is None else shield  # s; 0: off
@@ -88,16 +92,20 @@ def eval_(
             from swarmctl.store.evalstore import eval_attrs, save_eval
 
             name = label or (f"dt{dt:g}-{scenario or pol.cfg.env.scenario}-seed{seed}{'-perturb' if perturb_goal else ''}"
-                             f"{f'-shield{shield_on:g}' if shield_on > 0 else ''}-{checkpoint}{'-live' if actor == 'live' else ''}")
+                             f"{f'-shield{shield_on:g}' if shield_on > 0 else ''}-{checkpoint}{'-live' if actor == 'live' else ''}"
+                             + "".join(f"-{t.strip().removeprefix('env.').replace('=', '-')}" for t in sets or ()))
             attrs = eval_attrs(pol, checkpoint=checkpoint, dt=dt, seed=seed, episodes=episodes, scenario=scenario,
                                perturb_goal=perturb_goal, shield=shield, actor=actor)
+            if sets:
+                attrs["flown_with"] = "; ".join(t.strip() for t in sets)
             save_eval(run / "run.h5", name, results, attrs)
     summaries = [r.summary() for r in results]
     if as_json:
         typer.echo(json.dumps(summaries))
         return
     out_console().print(table_of(summaries, title=f"{pol.algo} ({pol.source}), dt {dt:g} s, seed {seed}"
-                                 + (f", shield {shield_on:g} s" if shield_on > 0 else "") + (", live actor" if actor == "live" else "")))
+                                 + (f", shield {shield_on:g} s" if shield_on > 0 else "") + (", live actor" if actor == "live" else "")
+                                 + (f", flown with {'; '.join(sets)}" if sets else "")))
 
 
 def table_of(summaries: list[dict], title: str) -> Table:

@@ -10,7 +10,6 @@ refuses it (there is nothing to resume from).
 from __future__ import annotations
 
 import shutil
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -31,13 +30,15 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest", flown_wi
     carries them, run.h5 keeps the trained config as attribute `trained_config_toml` and the
     overrides as `flown_with`, and the run's stored evaluations (flown without them) are left
     out. Only `env.*` keys that keep the observation's width; SwarmctlError otherwise."""
+    from swarmctl.configfile import to_toml
+    from swarmctl.policy import flown_with as fly
     from swarmctl.policy import load_policy
 
     policy = load_policy(run_dir, which)
     ck = load_checkpoint(run_dir / "checkpoints" / f"{which}.pt")
     meta, trained = dict(ck["meta"]), str(ck["meta"]["config_toml"])
     if flown_with:
-        meta["config_toml"] = _flown_config(trained, flown_with, policy.cfg)
+        meta["config_toml"] = to_toml(fly(policy, list(flown_with)).cfg)
     if out.exists():
         shutil.rmtree(out)
     (out / "checkpoints").mkdir(parents=True)
@@ -56,20 +57,6 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest", flown_wi
     elif (run_dir / "config.toml").exists():
         shutil.copy2(run_dir / "config.toml", out / "config.toml")
     save_policy_only(out / "checkpoints" / "latest.pt", meta, ck["counters"], policy.policy_state() or {})
-
-
-def _flown_config(trained_toml: str, overrides: Sequence[str], cfg) -> str:
-    """The TOML of the trained config `trained_toml` (Config `cfg`) with `env.*` overrides applied."""
-    from swarmctl.configfile import apply_overrides, config_from_dict, to_toml
-    from swarmctl.env.observations import obs_dim
-
-    for text in overrides:
-        if not text.startswith("env."):
-            raise SwarmctlError(f"a reference can be flown with env.* settings only, got {text!r}")
-    flown = config_from_dict(apply_overrides(tomllib.loads(trained_toml), overrides))  # ConfigError (a SwarmctlError naming the key) for an unknown key or bad value
-    if obs_dim(flown.env.observation) != obs_dim(cfg.env.observation):
-        raise SwarmctlError(f"{', '.join(overrides)} changes the observation's width: the actors cannot fly it")
-    return to_toml(flown)
 
 
 def save_policy_only(path: Path, meta: dict, counters: dict, state: dict[str, np.ndarray]) -> None:
