@@ -76,12 +76,12 @@ def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> N
             for key, value in r.summary().items():
                 c.attrs[key] = value
             for name, col in records_columns(r.records).items():
-                c.create_dataset(name, data=col)
+                _dataset(c, name, col)
             trace = r.trace
             if trace is not None:
                 t = c.create_group("trajectory")
                 for name, arr in trace.items():
-                    t.create_dataset(name, data=np.asarray(arr))
+                    _dataset(t, name, arr)
         run.f.flush()
         if label in group:
             del group[label]
@@ -89,6 +89,13 @@ def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> N
         run.f.flush()
     finally:
         run.close()
+
+
+def _dataset(group: h5py.Group, name: str, data) -> None:
+    """`group[name] = data`, gzip-compressed (level 6, shuffled) unless tiny, as reference copies are."""
+    data = np.asarray(data)
+    opts = {"compression": "gzip", "compression_opts": 6, "shuffle": True} if data.ndim and data.size > 16 else {}
+    group.create_dataset(name, data=data, **opts)
 
 
 def load_evals(f: h5py.File) -> dict[str, dict]:
