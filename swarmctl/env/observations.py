@@ -305,7 +305,7 @@ def _observe_plan(env: "SwarmEnv", rows, tgo: np.ndarray, out: np.ndarray) -> No
     out[..., 12] = np.cos(rel)
     out[..., 13] = np.sin(rel)
     if env.cfg.plan_saturate:  # behind the UAV: the side of the turn at full strength (sin alone fades to 0 at 180 deg)
-        np.copyto(out[..., 13], np.where(np.sin(rel) < 0.0, -1.0, 1.0), where=out[..., 12] < 0.0)
+        np.copyto(out[..., 13], np.copysign(1.0, out[..., 13]), where=out[..., 12] < 0.0)  # the sine's sign, not sin again
 
 
 def hold_side(held: np.ndarray, side: np.ndarray, err: np.ndarray, wait: np.ndarray) -> np.ndarray:
