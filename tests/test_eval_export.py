@@ -71,6 +71,7 @@ def test_eval_grid_json_and_stored_results(run_dir):
             assert c["wingmen_lost"] == int(g[name]["wingmen_lost"][...].sum())
         traj = cell["trajectory"]
         assert traj["pos"].shape[1:] == (3, 3, 2) and traj["obstacles"].shape[1:] == (3, 3, 2)
+        assert traj["pos"].dtype == traj["speed"].dtype == np.float32 and traj["alive"].dtype == bool
         # the stored trajectory is the first episode of the evaluation: same length
         assert traj["pos"].shape[0] - 1 == int(cell["steps"][...][:3].max())
 

@@ -81,7 +81,7 @@ def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> N
             if trace is not None:
                 t = c.create_group("trajectory")
                 for name, arr in trace.items():
-                    _dataset(t, name, arr)
+                    _dataset(t, name, as_trajectory(arr))
         run.f.flush()
         if label in group:
             del group[label]
@@ -89,6 +89,14 @@ def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> N
         run.f.flush()
     finally:
         run.close()
+
+
+def as_trajectory(data) -> np.ndarray:
+    """`data` as stored under `trajectory/`: float64 arrays as float32 (positions to about a
+    millimetre over the scenario's kilometres; traces are for plots), scalars (`dt`) and
+    everything else as is."""
+    data = np.asarray(data)
+    return data.astype(np.float32) if data.dtype == np.float64 and data.ndim else data
 
 
 def _dataset(group: h5py.Group, name: str, data) -> None:

@@ -73,14 +73,17 @@ def save_policy_only(path: Path, meta: dict, counters: dict, state: dict[str, np
 
 
 def _copy_compressed(src: h5py.Group, dst: h5py.Group) -> None:
-    """Copy group `src` into `dst` recursively, attributes included, datasets gzip-compressed."""
+    """Copy group `src` into `dst` recursively, attributes included, datasets gzip-compressed
+    (evaluation trajectories as float32, as `save_eval` writes them)."""
+    from swarmctl.store.evalstore import as_trajectory
+
     for key, value in src.attrs.items():
         dst.attrs[key] = value
     for name, item in src.items():
         if isinstance(item, h5py.Group):
             _copy_compressed(item, dst.create_group(name))
         else:
-            data = item[...]
+            data = as_trajectory(item[...]) if src.name.endswith("/trajectory") else item[...]
             opts = {"compression": "gzip", "compression_opts": 6, "shuffle": True} if data.ndim and data.size > 16 else {}
             ds = dst.create_dataset(name, data=data, **opts)
             for key, value in item.attrs.items():
