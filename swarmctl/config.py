@@ -34,6 +34,7 @@ TERMS = (
 
 SCENARIOS = ("paper", "random")
 ALGOS = ("masac-ca", "masac-ca+", "masac", "maddpg", "random")
+MAX_SEED = 2**63 - 1  # seeds: 0 .. 2^63 - 1 (the workers' own are 63-bit, actors/worker.py; numpy and torch take them all)
 SAC_ALGOS = ALGOS[:3]  # the ones SacLearner trains (`sac.policy_avg_tau` applies to them)
 REWARDS = ("masac-ca", "masac-ca+", "masac")
 OBSERVATIONS = ("paper", "plus", "relative", "relative-plus", "relative-tgo", "relative-tgo2", "relative-tgo-plan", "relative-tgo-plan-ttc",
@@ -337,6 +338,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _check(self.algo in ALGOS, "algo", f"must be one of {ALGOS}, got {self.algo!r}")
+        _check(0 <= self.seed <= MAX_SEED, "seed", f"must be in [0, {MAX_SEED}], got {self.seed}")
         _check(self.envs >= 1, "envs", f"must be >= 1, got {self.envs}")
         _check(self.checkpoint_every >= 1, "checkpoint_every", f"must be >= 1, got {self.checkpoint_every}")
         _check(self.snapshot_every >= 0, "snapshot_every", f"must be >= 0, got {self.snapshot_every}")

@@ -10,6 +10,7 @@ resumed run continues from a consistent point.
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, fields, replace
@@ -104,6 +105,7 @@ class Trainer:
 
     def __init__(self, cfg: Config, run_dir: Path, run: RunFile, checkpoint: dict | None):
         self.cfg, self.run_dir, self.file = cfg, run_dir, run
+        self.created_dir: bool | None = None  # `create`: whether it made run_dir (None: resumed)
         t = cfg.train
         self.env = SwarmEnv(cfg.env, cfg.reward, n_envs=t.envs, seed=t.seed, auto_reset=False)
         self.n_uavs = self.env.n_uavs
@@ -142,9 +144,25 @@ class Trainer:
         """A new run in `run_dir` (which must not hold a run yet)."""
         if (run_dir / "run.h5").exists():
             raise SwarmctlError(f"{run_dir} already holds a run (use --resume to continue it)")
+        new_dir = not run_dir.exists()
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.toml").write_text(to_toml(cfg))
-        return cls(cfg, run_dir, RunFile.create(run_dir / "run.h5", algo=cfg.train.algo, config_toml=to_toml(cfg)), None)
+        run = RunFile.create(run_dir / "run.h5", algo=cfg.train.algo, config_toml=to_toml(cfg))
+        try:
+            trainer = cls(cfg, run_dir, run, None)
+        except BaseException:  # nothing half-made left behind: the same command can be given again
+            discard_new_run(run, run_dir, new_dir)
+            raise
+        trainer.created_dir = new_dir
+        return trainer
+
+    def discard(self) -> None:
+        """Close and remove a run `create` made that has not trained yet (a failed start), so
+        the same command can be given again; a resumed run is only closed."""
+        if self.created_dir is None or self.episodes:
+            self.file.close()
+        else:
+            discard_new_run(self.file, self.run_dir, self.created_dir)
 
     @classmethod
     def resume(cls, run_dir: Path, episodes: int | None = None) -> "Trainer":
@@ -385,3 +403,13 @@ def torch_threads() -> int:
     n = int(os.environ.get("OMP_NUM_THREADS", n) or n)
     torch.set_num_threads(max(1, n))
     return max(1, n)
+
+
+def discard_new_run(run: RunFile, run_dir: Path, remove_dir: bool) -> None:
+    """Close `run` and delete what `Trainer.create` wrote in `run_dir` (run.h5, config.toml;
+    the folder too when `remove_dir`, i.e. create made it)."""
+    run.close()
+    for name in ("run.h5", "config.toml"):
+        (run_dir / name).unlink(missing_ok=True)
+    if remove_dir:
+        shutil.rmtree(run_dir, ignore_errors=True)

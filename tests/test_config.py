@@ -73,6 +73,8 @@ def test_configs_are_frozen():
         ("sac.lr_final=1.5", "sac.lr_final"),
         ("sac.lr_final=-0.1", "sac.lr_final"),
         ("train.snapshot_every=-1", "train.snapshot_every"),
+        ("train.seed=-1", "train.seed"),
+        ("train.seed=9223372036854775808", "train.seed"),
         ("distributed.transport=pigeon", "distributed.transport"),
         ("reward.leader.collision_penalty=500", "reward.leader.collision_penalty"),
         ("reward.wingman.weights.goal=nan", "reward.wingman.weights.goal"),

@@ -117,6 +117,13 @@ def test_address_joins_a_ray_start_head_cluster(tmp_path):
         eps = episodes_of(run)
         np.testing.assert_array_equal(eps["episode"], np.arange(4))
         assert eps["_counters"]["fragments"] > 0
+        # workers the cluster has no room for (2 x 2 CPUs of 2): a bounded one-line error, and
+        # the run folder this command made is gone, so the same command can be given again
+        crowded = tmp_path / "crowded"
+        result = swarmctl("--workers", "2", "--cpus-per-worker", "2", "--address", f"127.0.0.1:{port}", "--episodes", "4",
+                          "--run", str(crowded), *SETS, "--set", "distributed.start_timeout=3")
+        assert_one_line_error(result, "did not start within 3 s")
+        assert not crowded.exists()
     finally:
         stop_cluster(temp_dir)
 

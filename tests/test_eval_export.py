@@ -151,6 +151,7 @@ BAD_EVAL = [
     (("--checkpoint", "ep3"), "no snapshot ep3 (it has 2, ep2..ep4)"),
     (("--shield", "-1"), "--shield"),
     (("--actor", "best"), "--actor"),
+    (("--seed", "-5"), "--seed"),
 ]
 
 
@@ -422,6 +423,7 @@ def test_pick_robust_adds_the_robustness_rows_to_the_score(run_dir):
     (("--wingmen", "0"), "--wingmen"),
     (("--robust", "0"), "--robust"),
     (("--label", "a/b"), "--label"),
+    (("--seed", "-1"), "--seed"),
     (("--copy", "{run}"), "already exists"),
     (("{run}",), "given twice"),
     (("{missing}",), "does not exist"),

@@ -26,6 +26,14 @@ def fail(message: str) -> None:
     raise typer.Exit(2)
 
 
+def check_seed(seed: int, flag: str = "--seed") -> None:
+    """Fail (one line, exit 2) unless `seed` is in 0 .. 2^63 - 1 (`swarmctl.config.MAX_SEED`)."""
+    from swarmctl.config import MAX_SEED
+
+    if not 0 <= seed <= MAX_SEED:
+        fail(f"{flag} must be in [0, {MAX_SEED}], got {seed}")
+
+
 @contextlib.contextmanager
 def user_errors() -> Iterator[None]:
     """Turn SwarmctlError (bad config, scenario, run file...) into a one-line error, exit 2."""

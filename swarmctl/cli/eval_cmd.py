@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from swarmctl.cli.common import fail, out_console, user_errors
+from swarmctl.cli.common import check_seed, fail, out_console, user_errors
 from swarmctl.sweep import FAIL_KEYS
 
 console = Console(stderr=True)
@@ -46,6 +46,7 @@ def eval_(
         fail("give exactly one of --run DIR and --policy random")
     if policy is not None and policy != "random":
         fail(f"--policy must be 'random', got {policy!r}")
+    check_seed(seed)
     if episodes < 1:
         fail(f"--episodes must be >= 1, got {episodes}")
     if not dt > 0 or dt > 10:

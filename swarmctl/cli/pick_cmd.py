@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from swarmctl.cli.common import fail, out_console, user_errors
+from swarmctl.cli.common import check_seed, fail, out_console, user_errors
 from swarmctl.selection import VALIDATION_LABEL, VALIDATION_SEED
 
 
@@ -33,6 +33,7 @@ def pick(
     from swarmctl.selection import rank_runs
     from swarmctl.sweep import parse_counts
 
+    check_seed(seed)
     if copy is not None and copy.exists():
         fail(f"--copy {copy}: already exists (give a new folder)")
     console = Console(stderr=True)

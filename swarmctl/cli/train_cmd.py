@@ -139,7 +139,8 @@ def _start_ray(address: Optional[str], workers: int, cpus_per_worker: float) -> 
 
 
 def _make_pool(trainer, workers: int, address: Optional[str]):
-    """The Ray worker pool for `trainer`'s config (None for --workers 0); closes the run on failure."""
+    """The Ray worker pool for `trainer`'s config (None for --workers 0); on failure closes the
+    run, and removes it when this command made it (`Trainer.discard`)."""
     if workers == 0:
         return None
     from swarmctl.actors.pool import WorkerPool
@@ -147,7 +148,7 @@ def _make_pool(trainer, workers: int, address: Optional[str]):
     try:
         return WorkerPool(trainer.cfg, workers, address=address, stream=trainer.episodes)
     except BaseException:
-        trainer.file.close()
+        trainer.discard()
         import ray
 
         ray.shutdown()
