@@ -209,9 +209,26 @@ def test_cli_damaged_runs_are_refused_and_left_alone(tmp_path):
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
     ck.write_bytes(original)
     one_line_error(cli("--resume", "--run", str(run), "--episodes", "2"), "below the 3 episodes")
+    h5 = (run / "run.h5").read_bytes()
+    (run / "run.h5").write_bytes(h5[: len(h5) // 3])  # truncated: damaged, not "open by another process"
+    one_line_error(cli("--resume", "--run", str(run), "--episodes", "5"), "truncated file")
     (run / "run.h5").write_bytes(b"garbage")
     one_line_error(cli("--resume", "--run", str(run), "--episodes", "5"), "not a readable HDF5")
     one_line_error(cli("--run", str(run), "--episodes", "5"), "already")
+
+
+def test_resume_of_a_run_another_process_writes_is_refused(tmp_path):
+    run = tmp_path / "run"
+    assert cli("--episodes", "2", "--run", str(run), *[x for s in SMALL for x in ("--set", s)]).exit_code == 0
+    writer = RunFile.open(run / "run.h5", mode="r+")  # a training of it still running (HDF5's file lock)
+    try:
+        result = subprocess.run([sys.executable, "-m", "swarmctl", "train", "--resume", "--run", str(run), "--episodes", "3"],
+                                capture_output=True, text=True, timeout=120)
+    finally:
+        writer.close()
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert [line for line in result.stderr.splitlines() if line.startswith("error:")] == [
+        f"error: {run / 'run.h5'} is open for writing by another process (is a training still running?)"]
 
 
 def test_cli_checkpoint_from_another_configuration_is_refused(tmp_path):

@@ -79,7 +79,7 @@ class RunFile:
         except OSError as err:
             if mode != "r" and "permission denied" in str(err).lower():
                 raise SwarmctlError(f"{path} cannot be written (permission denied)") from None
-            if mode != "r" and "lock" in str(err).lower():
+            if mode != "r" and "unable to lock" in str(err).lower():  # not "sblock" of a truncated file
                 raise SwarmctlError(f"{path} is open for writing by another process (is a training still running?)") from None
             raise SwarmctlError(f"{path} is not a readable HDF5 file ({err.__class__.__name__}: {err})") from None
         fmt = f.attrs.get("format")
