@@ -403,6 +403,36 @@ def test_pick_ranks_runs_on_the_validation_seed_and_copies_the_best(run_dir, tmp
     assert np.array_equal(load_policy(dest).act(obs), load_policy(best).act(obs))
 
 
+def test_pick_by_fkr_ranks_the_eligible_runs_by_formation_keeping_flown_with_a_setting(run_dir, tmp_path):
+    shipped = tmp_path / "shipped"  # a trained policy (high MSR) beside the barely trained run_dir
+    shutil.copytree(Path(__file__).parents[1] / "runs" / "reference" / "masac-ca", shipped)
+    args = [str(shipped), str(run_dir), "--wingmen", "1,2", "--episodes", "6", "--by", "fkr", "--set", "env.shield_horizon=2",
+            "--label", "fk"]
+    result = cli("pick", *args, "--json")
+    assert result.exit_code == 0, result.output
+    ranked = json.loads(result.stdout.strip().splitlines()[-1])
+    assert all(r["eligible"] for r in ranked) and ranked[0]["table4_fkr"] >= ranked[1]["table4_fkr"]
+    for r in ranked:  # `swarmctl eval --set`'s numbers on the validation seed, stored with the setting
+        check = eval_json("--run", r["run"], "--wingmen", "1,2", "--episodes", "6", "--seed", "9001", "--set", "env.shield_horizon=2",
+                          "--no-save")
+        assert [c["msr"] for c in check] == r["msr"] and abs(np.mean([c["fkr"] for c in check]) - r["table4_fkr"]) < 1e-12
+        with h5py.File(Path(r["run"]) / "run.h5", "r") as f:
+            assert f["eval/fk"].attrs["flown_with"] == "env.shield_horizon=2"
+    msr = {r["run"]: min(r["msr"]) for r in ranked}
+    assert msr[str(shipped)] >= 0.5 > msr[str(run_dir)]
+    # a threshold only the shipped policy meets puts it first, whatever its FKR; --copy carries the setting
+    dest = tmp_path / "best"
+    result = cli("pick", *args, "--min-msr", "0.5", "--copy", str(dest), "--json")
+    assert result.exit_code == 0, result.output
+    first, second = json.loads(result.stdout.strip().splitlines()[-1])
+    assert first["run"] == str(shipped) and first["eligible"] and not second["eligible"]
+    with h5py.File(dest / "run.h5", "r") as f:
+        assert f.attrs["flown_with"] == "env.shield_horizon=2"
+    # a threshold no run meets (the barely trained run alone): --copy refuses with one line, copies nothing
+    result = cli("pick", str(run_dir), *args[2:], "--min-msr", "1", "--copy", str(tmp_path / "none"))
+    assert result.exit_code == 2 and "no run meets --min-msr 1" in result.output and not (tmp_path / "none").exists(), result.output
+
+
 def test_pick_robust_adds_the_robustness_rows_to_the_score(run_dir):
     result = cli("pick", str(run_dir), "--wingmen", "1", "--robust", "1,2", "--episodes", "4", "--label", "val2", "--json")
     assert result.exit_code == 0, result.output
@@ -424,6 +454,9 @@ def test_pick_robust_adds_the_robustness_rows_to_the_score(run_dir):
     (("--robust", "0"), "--robust"),
     (("--label", "a/b"), "--label"),
     (("--seed", "-1"), "--seed"),
+    (("--by", "speed"), "--by"),
+    (("--min-msr", "99"), "--min-msr"),
+    (("--set", "train.episodes=3"), "env.* settings only"),
     (("--copy", "{run}"), "already exists"),
     (("{run}",), "given twice"),
     (("{missing}",), "does not exist"),
