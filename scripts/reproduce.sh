@@ -84,7 +84,8 @@ for seed in $SEEDS; do
          "masac-ca+-plan-track masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=goal-wait-track --episodes 1200 --set train.snapshot_every=400"  # early wingmen wait on their side of the leader's track (session 39)
          "masac-ca+-plan-hold masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=goal-wait-hold --episodes 1200 --set train.snapshot_every=400"  # ... on the side they head, held (session 40)
          "masac-ca+-plan-saturate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400"  # a plan behind reads a full turn to its side (session 40)
-         "masac-ca-plan-saturate masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400")  # the same for masac-ca-plan (session 40)
+         "masac-ca-plan-saturate masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400"  # the same for masac-ca-plan (session 40)
+         "masac-ca+-plan-clear-saturate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400")  # slot-clear trained with the saturated sine (session 41)
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"
@@ -128,8 +129,16 @@ swarmctl plot "$OUT/masac-ca-shield-s$shield" --kind trajectory --label robust-s
 python scripts/ship_reference.py "$OUT"
 # The planner references flown with the plan's sine saturated behind the UAV (env.plan_saturate,
 # session 40; trained without it), shipped beside them as <name>-sat and evaluated afresh.
-for name in masac-ca-plan masac-ca+-plan; do
-  python scripts/ship_reference.py --copy "runs/reference/$name" "$name-sat" --flown-with env.plan_saturate=true
+# And the masac-ca+ planner run that keeps formation most among those at >= 99 % in every Table 4
+# row and >= 95 % in the robustness rows, all flown so, on 500 validation episodes a row
+# (session 41: `swarmctl pick --by fkr`), shipped as masac-ca+-plan-fkr-sat.
+rm -rf runs/reference/masac-ca+-plan-fkr-sat
+swarmctl pick "$OUT"/masac-ca+-plan-s? "$OUT"/masac-ca+-plan-clear-s? "$OUT"/masac-ca+-plan-clear-saturate-s? --robust 1,3 \
+  --episodes 500 --seed "$VAL_SEED" --by fkr --min-msr 0.99 --min-robust 0.95 --set env.plan_saturate=true \
+  --label validation500-sat --copy runs/reference/masac-ca+-plan-fkr-sat --json > "$OUT/pick-fkr-sat.json"
+for name in masac-ca-plan masac-ca+-plan masac-ca+-plan-fkr; do
+  [ "$name" = masac-ca+-plan-fkr ] ||
+    python scripts/ship_reference.py --copy "runs/reference/$name" "$name-sat" --flown-with env.plan_saturate=true
   ref="runs/reference/$name-sat"
   swarmctl eval --run "$ref" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label table4 --json > /dev/null
   swarmctl eval --run "$ref" --wingmen 1,3 --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust --json > /dev/null
@@ -137,6 +146,7 @@ for name in masac-ca-plan masac-ca+-plan; do
   swarmctl eval --run "$ref" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label sweep --json > /dev/null
   swarmctl eval --run "$ref" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation --json > /dev/null
   swarmctl eval --run "$ref" --wingmen 1,3 --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation-robust --json > /dev/null
+  python scripts/ship_reference.py --compact "$ref"  # the evaluations' space, left by HDF5, back (3.0 -> 1.4 MB)
 done
 
 # 4. How much formation keeping a wingman can reach behind the shipped leader (docs/results.md,

@@ -2,6 +2,7 @@
 
     python scripts/ship_reference.py runs/repro [--replace]
     python scripts/ship_reference.py --copy RUN NAME [--flown-with env.key=value ...]
+    python scripts/ship_reference.py --compact runs/reference/NAME ...
 
 The best run is the one with the highest mean MSR over the rows of its validation evaluations
 (eval seed 9001, not the reported 2026: Table 4's rows and, where the group has them, the
@@ -17,7 +18,9 @@ ships the folder's best regardless.
 `--copy RUN NAME` ships one run as runs/reference/NAME; with `--flown-with` (session 40) the
 copy is flown under those env settings (`swarmctl.store.reference.write_reference`), e.g. a
 policy trained with the planner's plain sine flown with `env.plan_saturate=true`; its stored
-evaluations are left out (evaluate the copy afresh).
+evaluations are left out (evaluate the copy afresh). `--compact DIR ...` (session 41) re-stores
+each DIR/run.h5 in place after such evaluations (`swarmctl.store.reference.compact`: a freshly
+evaluated copy holds its evaluations' space several times over).
 """
 
 import argparse
@@ -29,13 +32,14 @@ from results import VALIDATION, best_seed, collect, run_score  # scripts/results
 
 from swarmctl.errors import SwarmctlError
 from swarmctl.store.evalstore import load_evals
-from swarmctl.store.reference import write_reference
+from swarmctl.store.reference import compact, write_reference
 
 NOT_SHIPPED = ("random", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step",
                "masac-ca-mixed", "masac-ca-dtgo", "masac-ca+-s8", "masac", "maddpg",
                "masac-ca+-plan5", "masac-ca+-plan-gate", "masac-ca+-plan-1600",
                "masac-ca+-plan-slot", "masac-ca+-plan-clear", "masac-ca+-plan-clear-1600",
-               "masac-ca+-plan-track", "masac-ca+-plan-hold", "masac-ca+-plan-saturate", "masac-ca-plan-saturate")  # nothing to ship; ablations, old baselines
+               "masac-ca+-plan-track", "masac-ca+-plan-hold", "masac-ca+-plan-saturate", "masac-ca-plan-saturate",
+               "masac-ca+-plan-clear-saturate")  # nothing to ship; ablations, old baselines
 SHIP_AS = {"masac-defaults": "masac", "maddpg-defaults": "maddpg", "masac-ca-floor1": "masac-ca", "masac-ca+-floor1": "masac-ca+",
            "masac-defaults-floor1": "masac", "maddpg-defaults-floor1": "maddpg",
            "masac-ca-plan-ttc": "masac-ca-plan", "masac-ca-plan-1200": "masac-ca-plan"}  # group -> runs/reference/<name>
@@ -72,7 +76,17 @@ def main() -> None:
     ap.add_argument("--replace", action="store_true", help="ship the folder's best even where the shipped run is better")
     ap.add_argument("--copy", nargs=2, metavar=("RUN", "NAME"), help="ship RUN as DEST/NAME")
     ap.add_argument("--flown-with", nargs="+", default=[], metavar="env.key=value", help="with --copy: fly the copy so")
+    ap.add_argument("--compact", nargs="+", type=Path, default=[], metavar="DIR", help="re-store DIR/run.h5 compactly, in place")
     args = ap.parse_args()
+    if args.compact:
+        for run_dir in args.compact:
+            try:
+                before, after = compact(run_dir / "run.h5")
+            except SwarmctlError as err:
+                print(f"error: {err}", file=sys.stderr)
+                raise SystemExit(2) from None
+            print(f"{run_dir}: run.h5 {before / 1e6:.1f} -> {after / 1e6:.1f} MB")
+        return
     if args.copy:
         try:
             write_reference(Path(args.copy[0]), args.dest / args.copy[1], flown_with=args.flown_with)

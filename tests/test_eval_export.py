@@ -325,6 +325,31 @@ def test_reference_copy_is_small_evaluable_and_not_resumable(run_dir, tmp_path):
     assert result.exit_code == 2 and "policy-only" in result.output
 
 
+def test_compact_restores_an_evaluated_copy_smaller_with_the_same_contents(run_dir, tmp_path):
+    from swarmctl.errors import SwarmctlError
+    from swarmctl.store.evalstore import load_evals
+    from swarmctl.store.reference import compact, write_reference
+
+    ref = tmp_path / "copy"
+    write_reference(run_dir, ref, flown_with=["env.shield_horizon=2"])  # as the -sat copies: evaluated afresh
+    for label in ("a", "b", "a"):
+        assert cli("eval", "--run", str(ref), "--episodes", "4", "--wingmen", "1,2", "--label", label).exit_code == 0
+    with h5py.File(ref / "run.h5", "r") as f:
+        evals, episodes = load_evals(f), f["episodes/success"][...]
+    before, after = compact(ref / "run.h5")
+    assert after < before and after == (ref / "run.h5").stat().st_size
+    with h5py.File(ref / "run.h5", "r") as f:
+        assert load_evals(f) == evals and np.array_equal(f["episodes/success"][...], episodes)
+        assert f["eval/a/w2-o1/trajectory/pos"].dtype == np.float32 and f.attrs["flown_with"] == "env.shield_horizon=2"
+    assert not list(tmp_path.glob("copy/.run.h5*"))  # no temporary left
+    assert eval_json("--run", str(ref), "--episodes", "2", "--no-save")[0]["episodes"] == 2
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "run.h5").write_bytes(b"garbage")
+    with pytest.raises(SwarmctlError, match="not a readable HDF5"):
+        compact(tmp_path / "bad" / "run.h5")
+    assert (tmp_path / "bad" / "run.h5").read_bytes() == b"garbage"
+
+
 def test_reference_flown_with_env_settings(run_dir, tmp_path):
     # session 40: a reference copy flown under changed env settings carries them in every config
     # it holds, keeps the trained one, drops the evaluations flown without them, and flies exactly

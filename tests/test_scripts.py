@@ -354,3 +354,21 @@ def test_failure_trace_reports_the_planner_columns_only_where_the_layout_has_the
               trace=0)
     assert r["traces"], "no wingman lost in a zone: pick another seed"
     assert all(len(t.get("plan_cos_sin_ttc", [])) == n_plan for t in r["traces"])
+
+
+def test_plan_following_splits_early_wingmen_and_refuses_runs_without_the_planner():
+    ref = ROOT / "runs" / "reference"
+    cmd = [sys.executable, str(ROOT / "scripts" / "plan_following.py"), str(ref / "masac-ca-plan"), "--wingmen", "2", "--episodes", "6"]
+    (line,) = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=True).stdout.strip().splitlines()
+    out = json.loads(line)
+    assert out["wingmen"] == 2 and out["episodes"] == 6
+    steps = out["early"]["steps"] + out["not_early"]["steps"]
+    assert out["early"]["steps"] > 0 and out["not_early"]["steps"] > 0 and steps <= 6 * 2 * 2000
+    for part in ("early", "not_early"):
+        assert 0 <= out[part]["off_ahead"] <= 1 and -1 <= out[part]["toward_plan"] <= 1 and -1 <= out[part]["accel"] <= 1
+    assert out["not_early"]["toward_plan"] > 0  # wingmen that are not early turn toward the planner's side
+    bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "plan_following.py"), str(ref / "masac-ca")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        f"error: {ref / 'masac-ca'}: observation 'relative-tgo' has no planner columns"]
+

@@ -2,6 +2,7 @@
 policy-only checkpoint (the actors' weights, no critics or optimiser state).
 
     write_reference(Path("runs/repro/masac-ca-s2"), Path("runs/reference/masac-ca"))
+    before, after = compact(Path("runs/reference/masac-ca/run.h5"))  # after evaluating the copy
 
 `swarmctl eval`, `inspect`, `plot`, `compare` and `export` work on the copy; `train --resume`
 refuses it (there is nothing to resume from).
@@ -9,6 +10,7 @@ refuses it (there is nothing to resume from).
 
 from __future__ import annotations
 
+import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -57,6 +59,32 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest", flown_wi
     elif (run_dir / "config.toml").exists():
         shutil.copy2(run_dir / "config.toml", out / "config.toml")
     save_policy_only(out / "checkpoints" / "latest.pt", meta, ck["counters"], policy.policy_state() or {})
+
+
+def compact(path: Path) -> tuple[int, int]:
+    """Re-store the run file at `path` in place, as reference copies are written (datasets
+    gzip-compressed, evaluation trajectories float32, HDF5's compact "latest" format): a run
+    file that `swarmctl eval` added evaluations to holds their space several times over (HDF5
+    keeps what the temporary groups used). Written to a temporary file that replaces `path`
+    only when complete. Returns the sizes before and after, bytes. SwarmctlError if `path` is
+    not a readable swarmctl run file."""
+    from swarmctl.store.runfile import RunFile
+
+    RunFile.open(path).close()  # a swarmctl run, readable
+    tmp = path.with_name(f".{path.name}.compact")
+    try:
+        with h5py.File(path, "r") as src, h5py.File(tmp, "w", libver="latest") as dst:
+            for key, value in src.attrs.items():
+                dst.attrs[key] = value
+            for name in src:
+                _copy_compressed(src[name], dst.create_group(name))
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        before = path.stat().st_size
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return before, path.stat().st_size
 
 
 def save_policy_only(path: Path, meta: dict, counters: dict, state: dict[str, np.ndarray]) -> None:
