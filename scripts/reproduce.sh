@@ -131,9 +131,11 @@ python scripts/ship_reference.py "$OUT"
 # session 40; trained without it), shipped beside them as <name>-sat and evaluated afresh.
 # And the masac-ca+ planner run that keeps formation most among those at >= 99 % in every Table 4
 # row and >= 95 % in the robustness rows, all flown so, on 500 validation episodes a row
-# (session 41: `swarmctl pick --by fkr`), shipped as masac-ca+-plan-fkr-sat.
+# (session 41: `swarmctl pick --by fkr`; it picked slot-clear seed 1 at 1600 episodes), shipped
+# as masac-ca+-plan-fkr-sat.
 rm -rf runs/reference/masac-ca+-plan-fkr-sat
-swarmctl pick "$OUT"/masac-ca+-plan-s? "$OUT"/masac-ca+-plan-clear-s? "$OUT"/masac-ca+-plan-clear-saturate-s? --robust 1,3 \
+swarmctl pick "$OUT"/masac-ca+-plan-s? "$OUT"/masac-ca+-plan-clear-s? "$OUT"/masac-ca+-plan-clear-1600-s? \
+  "$OUT"/masac-ca+-plan-clear-saturate-s? --robust 1,3 \
   --episodes 500 --seed "$VAL_SEED" --by fkr --min-msr 0.99 --min-robust 0.95 --set env.plan_saturate=true \
   --label validation500-sat --copy runs/reference/masac-ca+-plan-fkr-sat --json > "$OUT/pick-fkr-sat.json"
 for name in masac-ca-plan masac-ca+-plan masac-ca+-plan-fkr; do
