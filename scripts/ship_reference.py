@@ -78,21 +78,22 @@ def main() -> None:
     ap.add_argument("--flown-with", nargs="+", default=[], metavar="env.key=value", help="with --copy: fly the copy so")
     ap.add_argument("--compact", nargs="+", type=Path, default=[], metavar="DIR", help="re-store DIR/run.h5 compactly, in place")
     args = ap.parse_args()
+    try:
+        ship(args, ap)
+    except SwarmctlError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def ship(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
+    """What main's arguments ask: --compact, --copy, or the best run of each group of args.root."""
     if args.compact:
         for run_dir in args.compact:
-            try:
-                before, after = compact(run_dir / "run.h5")
-            except SwarmctlError as err:
-                print(f"error: {err}", file=sys.stderr)
-                raise SystemExit(2) from None
+            before, after = compact(run_dir / "run.h5")
             print(f"{run_dir}: run.h5 {before / 1e6:.1f} -> {after / 1e6:.1f} MB")
         return
     if args.copy:
-        try:
-            write_reference(Path(args.copy[0]), args.dest / args.copy[1], flown_with=args.flown_with)
-        except SwarmctlError as err:
-            print(f"error: {err}", file=sys.stderr)
-            raise SystemExit(2) from None
+        write_reference(Path(args.copy[0]), args.dest / args.copy[1], flown_with=args.flown_with)
         print(f"{args.copy[1]}: {args.copy[0]} -> {args.dest / args.copy[1]}" + (f" flown with {'; '.join(args.flown_with)}"
                                                                                   if args.flown_with else ""))
         return

@@ -115,9 +115,7 @@ def rank_runs(runs: list[Path], *, seed: int = VALIDATION_SEED, wingmen: list[in
         table4 = evaluate_grid(pol, [(k, 1) for k in wingmen], episodes=episodes, seed=seed, dt=dt, keep=0)
         rob = evaluate_grid(pol, [(k, ROBUST_ZONES) for k in robust], episodes=episodes, seed=seed, dt=dt, perturb_goal=True, keep=0)
         if label is not None:
-            attrs = eval_attrs(pol, checkpoint="latest", dt=dt, seed=seed, episodes=episodes)
-            if flown_with:
-                attrs["flown_with"] = "; ".join(t.strip() for t in flown_with)
+            attrs = eval_attrs(pol, checkpoint="latest", dt=dt, seed=seed, episodes=episodes, flown_with=flown_with)
             save_eval(run / "run.h5", label, table4, attrs)
             if robust:
                 save_eval(run / "run.h5", f"{label}-robust", rob, {**attrs, "perturb_goal": True})

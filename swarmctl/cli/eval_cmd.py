@@ -96,9 +96,7 @@ def eval_(
                              f"{f'-shield{shield_on:g}' if shield_on > 0 else ''}-{checkpoint}{'-live' if actor == 'live' else ''}"
                              + "".join(f"-{t.strip().removeprefix('env.').replace('=', '-')}" for t in sets or ()))
             attrs = eval_attrs(pol, checkpoint=checkpoint, dt=dt, seed=seed, episodes=episodes, scenario=scenario,
-                               perturb_goal=perturb_goal, shield=shield, actor=actor)
-            if sets:
-                attrs["flown_with"] = "; ".join(t.strip() for t in sets)
+                               perturb_goal=perturb_goal, shield=shield, actor=actor, flown_with=sets or ())
             save_eval(run / "run.h5", name, results, attrs)
     summaries = [r.summary() for r in results]
     if as_json:

@@ -43,17 +43,19 @@ def check_writable(run_dir: Path) -> None:
 
 
 def eval_attrs(policy, *, checkpoint: str, dt: float, seed: int, episodes: int, scenario: str | None = None,
-               perturb_goal: bool = False, shield: float | None = None, actor: str = "averaged") -> dict[str, Any]:
+               perturb_goal: bool = False, shield: float | None = None, actor: str = "averaged",
+               flown_with: tuple[str, ...] | list[str] = ()) -> dict[str, Any]:
     """The attributes `/eval/<label>` records about an evaluation of `policy` (a
     `swarmctl.policy.LoadedPolicy`): dt in s, the evaluation seed, episodes per cell, the
     geofence shield's look-ahead in s (0: off; None: the run's), its margin in m, the roles it
-    flies, and which actor flew ("averaged" or "live", `swarmctl eval --actor`)."""
+    flies, which actor flew ("averaged" or "live", `swarmctl eval --actor`) and, where given,
+    the env overrides it was flown with (`flown_with`, `swarmctl.policy.flown_with`)."""
     env = policy.cfg.env
     return {"policy": policy.algo, "checkpoint": checkpoint, "source": policy.source, "dt": dt, "seed": seed,
             "scenario": scenario or env.scenario, "perturb_goal": perturb_goal, "episodes": episodes,
             "episodes_trained": policy.episodes_trained,
             "shield_horizon": float(env.shield_horizon if shield is None else shield), "shield_margin": float(env.shield_margin),
-            "shield_roles": env.shield_roles, "actor": actor}
+            "shield_roles": env.shield_roles, "actor": actor} | ({"flown_with": "; ".join(t.strip() for t in flown_with)} if flown_with else {})
 
 
 def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> None:
@@ -76,12 +78,12 @@ def save_eval(path: Path, label: str, results: list, attrs: dict[str, Any]) -> N
             for key, value in r.summary().items():
                 c.attrs[key] = value
             for name, col in records_columns(r.records).items():
-                _dataset(c, name, col)
+                write_dataset(c, name, col)
             trace = r.trace
             if trace is not None:
                 t = c.create_group("trajectory")
                 for name, arr in trace.items():
-                    _dataset(t, name, as_trajectory(arr))
+                    write_dataset(t, name, as_trajectory(arr))
         run.f.flush()
         if label in group:
             del group[label]
@@ -99,11 +101,12 @@ def as_trajectory(data) -> np.ndarray:
     return data.astype(np.float32) if data.dtype == np.float64 and data.ndim else data
 
 
-def _dataset(group: h5py.Group, name: str, data) -> None:
-    """`group[name] = data`, gzip-compressed (level 6, shuffled) unless tiny, as reference copies are."""
+def write_dataset(group: h5py.Group, name: str, data) -> h5py.Dataset:
+    """`group[name] = data`, gzip-compressed (level 6, shuffled) unless tiny: how evaluations
+    and reference copies (`swarmctl.store.reference`) store their datasets."""
     data = np.asarray(data)
     opts = {"compression": "gzip", "compression_opts": 6, "shuffle": True} if data.ndim and data.size > 16 else {}
-    group.create_dataset(name, data=data, **opts)
+    return group.create_dataset(name, data=data, **opts)
 
 
 def load_evals(f: h5py.File) -> dict[str, dict]:

@@ -44,16 +44,8 @@ def write_reference(run_dir: Path, out: Path, *, which: str = "latest", flown_wi
     if out.exists():
         shutil.rmtree(out)
     (out / "checkpoints").mkdir(parents=True)
-    # libver "latest": compact object headers, half the file of the default format (HDF5 >= 1.10 reads it)
-    with h5py.File(run_dir / "run.h5", "r") as src, h5py.File(out / "run.h5", "w", libver="latest") as dst:
-        for key, value in src.attrs.items():
-            dst.attrs[key] = value
-        for name in src:
-            if name != "replay" and not (flown_with and name == "eval"):
-                _copy_compressed(src[name], dst.create_group(name))
-        if flown_with:
-            dst.attrs["config_toml"], dst.attrs["trained_config_toml"] = meta["config_toml"], trained
-            dst.attrs["flown_with"] = "; ".join(flown_with)
+    extra = {"config_toml": meta["config_toml"], "trained_config_toml": trained, "flown_with": "; ".join(flown_with)} if flown_with else {}
+    _copy_run_file(run_dir / "run.h5", out / "run.h5", skip=("replay", "eval") if flown_with else ("replay",), attrs=extra)
     if flown_with:
         (out / "config.toml").write_text(meta["config_toml"])
     elif (run_dir / "config.toml").exists():
@@ -73,11 +65,7 @@ def compact(path: Path) -> tuple[int, int]:
     RunFile.open(path).close()  # a swarmctl run, readable
     tmp = path.with_name(f".{path.name}.compact")
     try:
-        with h5py.File(path, "r") as src, h5py.File(tmp, "w", libver="latest") as dst:
-            for key, value in src.attrs.items():
-                dst.attrs[key] = value
-            for name in src:
-                _copy_compressed(src[name], dst.create_group(name))
+        _copy_run_file(path, tmp)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         before = path.stat().st_size
@@ -100,10 +88,22 @@ def save_policy_only(path: Path, meta: dict, counters: dict, state: dict[str, np
     save_checkpoint(path, payload)
 
 
+def _copy_run_file(src_path: Path, dst_path: Path, *, skip: tuple[str, ...] = (), attrs: dict | None = None) -> None:
+    """Write run file `src_path` anew at `dst_path`: its attributes (then `attrs` over them) and
+    every top-level group but `skip`, compressed (`_copy_compressed`). libver "latest": compact
+    object headers, half the file of the default format (HDF5 >= 1.10 reads it)."""
+    with h5py.File(src_path, "r") as src, h5py.File(dst_path, "w", libver="latest") as dst:
+        for key, value in {**src.attrs, **(attrs or {})}.items():
+            dst.attrs[key] = value
+        for name in src:
+            if name not in skip:
+                _copy_compressed(src[name], dst.create_group(name))
+
+
 def _copy_compressed(src: h5py.Group, dst: h5py.Group) -> None:
     """Copy group `src` into `dst` recursively, attributes included, datasets gzip-compressed
     (evaluation trajectories as float32, as `save_eval` writes them)."""
-    from swarmctl.store.evalstore import as_trajectory
+    from swarmctl.store.evalstore import as_trajectory, write_dataset
 
     for key, value in src.attrs.items():
         dst.attrs[key] = value
@@ -111,9 +111,7 @@ def _copy_compressed(src: h5py.Group, dst: h5py.Group) -> None:
         if isinstance(item, h5py.Group):
             _copy_compressed(item, dst.create_group(name))
         else:
-            data = as_trajectory(item[...]) if src.name.endswith("/trajectory") else item[...]
-            opts = {"compression": "gzip", "compression_opts": 6, "shuffle": True} if data.ndim and data.size > 16 else {}
-            ds = dst.create_dataset(name, data=data, **opts)
+            ds = write_dataset(dst, name, as_trajectory(item[...]) if src.name.endswith("/trajectory") else item[...])
             for key, value in item.attrs.items():
                 ds.attrs[key] = value
 
