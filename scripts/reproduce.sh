@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 34 groups x 5 seeds, some MADDPG runs fly to the timeouts)
+#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 35 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #   FORMATION_BOUND=0 scripts/reproduce.sh  # without the formation-keeping bound (step 4)
@@ -15,7 +15,10 @@ OUT=${OUT:-runs/repro}
 SEEDS=${SEEDS:-"0 1 2 3 4"}
 EVAL_SEED=${EVAL_SEED:-2026}
 VAL_SEED=${VAL_SEED:-9001}  # picks the seed to ship (scripts/results.py best_seed); never reported as a result
-# The defaults: 3-step targets (`sac.n_step = 3`, session 5), the goal and nearest zone in
+# Every job below that names no --config trains with configs/paper.toml: the built-in
+# defaults until session 42, which now add a local planner's heading to every observation
+# (deviation 38; the masac-ca-default group, trained as the README's command trains it).
+# The defaults of configs/paper.toml: 3-step targets (`sac.n_step = 3`, session 5), the goal and nearest zone in
 # the body frame and an averaged evaluation actor (`sac.policy_avg_tau = 0.001`), both session
 # 7, layer-normalised critics (`sac.critic_norm = true`, session 8), and the wingman's collision
 # penalty -1500 with the leader's speed and t_go gap in its observation
@@ -90,7 +93,15 @@ done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"
   [ -f "$run/checkpoints/latest.pt" ] && exit 0
-  OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo "$1" --seed "$2" --run "$run" "${@:3}" > "$run.log" 2>&1'
+  cfg=(--config configs/paper.toml); [[ " ${*:3} " == *" --config "* ]] && cfg=()
+  OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo "$1" --seed "$2" --run "$run" "${cfg[@]}" "${@:3}" > "$run.log" 2>&1'
+# The built-in defaults (session 42: MASAC-CA at the paper's settings with the planner's heading
+# and time to a zone in every observation), trained by the README's command: two Ray workers
+# on both cores, one run at a time.
+for seed in $SEEDS; do
+  run="$OUT/masac-ca-default-s$seed"
+  [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" > "$run.log" 2>&1
+done
 # The random policy: a one-episode "run" so its evaluations are stored like the others.
 [ -f "$OUT/random/checkpoints/latest.pt" ] || swarmctl train --workers 0 --algo random --episodes 1 --run "$OUT/random" > /dev/null
 

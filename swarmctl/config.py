@@ -100,10 +100,10 @@ class EnvConfig:
     arrival_window: float = 10.0  # T_max (s): wingmen must arrive within this time of the leader
     scenario: str = "paper"  # "paper" | "random"
     reward: str = "masac-ca"  # "masac-ca" | "masac-ca+" | "masac"
-    observation: str = "relative-tgo"  # one of OBSERVATIONS (widths and columns: swarmctl/env/observations.py, docs/model.md)
-    plan_target: str = "leader"  # "relative-tgo-plan" wingmen plan toward: "leader" (s30), "goal" (31), "goal-wait" (33), "goal-wait-track", "slot", "slot-clear" (39), "goal-wait-hold" (40)
+    observation: str = "relative-tgo-plan-ttc"  # one of OBSERVATIONS (widths and columns: swarmctl/env/observations.py, docs/model.md); "relative-tgo" before session 42
+    plan_target: str = "goal-wait"  # "relative-tgo-plan" wingmen plan toward: "leader" (s30; the default before s42), "goal" (31), "goal-wait" (33), "goal-wait-track", "slot", "slot-clear" (39), "goal-wait-hold" (40)
     plan_margin: float = 150.0  # m the planner's path keeps from every zone rim ("relative-tgo-plan"; swarmctl/env/planner.py)
-    plan_turn_cost: float = 0.0  # rad/rad: the planner's weight on a candidate's turn from own heading (0: nearest the bearing)
+    plan_turn_cost: float = 1.0  # rad/rad: the planner's weight on a candidate's turn from own heading (0: nearest the bearing; the default before s42)
     plan_saturate: bool = False  # a planned heading behind the UAV (more than 90 deg off) reads sin = +-1, the turn's side (s40)
     goal_perturb: bool = False  # robustness test of Section 5.3.3
     goal_perturb_start: int = 80  # first perturbed frame (step)

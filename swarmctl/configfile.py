@@ -124,6 +124,8 @@ LEGACY_DEFAULTS: dict[tuple[str, str], Any] = {
     ("sac", "critic_norm"): False,  # layer-normalised critics became the default in session 8
     ("sac", "backward"): "autograd",  # the fused (hand-written) backward became the default in session 11
     ("reward", "tgo_obs_cap"): lambda reward: reward.get("tgo_cap", 10.0),  # one knob clipped both before session 22
+    ("env", "plan_target"): "leader",  # saved since session 31; the planner's heading became the default in session 42
+    ("env", "plan_turn_cost"): 0.0,  # saved since session 34
 }
 
 

@@ -19,13 +19,26 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.toml"
 
 
-def test_paper_toml_equals_builtin_defaults():
-    assert load_config(PAPER) == Config()
-    assert load_config(None) == Config()
+# configs/paper.toml and the built-in defaults differ in the planner's three keys alone (session 42)
+PLANNER_DEFAULT = ["env.observation=relative-tgo-plan-ttc", "env.plan_target=goal-wait", "env.plan_turn_cost=1"]
+NO_PLANNER = ["env.observation=relative-tgo", "env.plan_target=leader", "env.plan_turn_cost=0"]
+
+
+def test_paper_toml_is_the_builtin_defaults_without_the_planner():
+    assert load_config(PAPER, PLANNER_DEFAULT) == Config() == load_config(None)
+    assert load_config(PAPER) == load_config(None, NO_PLANNER) != Config()
+    assert Config().env.observation == "relative-tgo-plan-ttc" and load_config(PAPER).env.observation == "relative-tgo"
+
+
+def test_a_run_saved_before_the_planners_keys_keeps_its_planner():
+    data = tomllib.loads(to_toml(load_config(PAPER)))
+    del data["env"]["plan_target"], data["env"]["plan_turn_cost"]  # as every run saved before sessions 31 / 34
+    assert config_from_dict(data) == load_config(PAPER)  # "leader" and 0, not today's "goal-wait" and 1
+    assert config_from_dict(tomllib.loads(to_toml(Config()))) == Config()
 
 
 def test_paper_values_in_si_units():
-    cfg = Config()
+    cfg = load_config(PAPER)
     assert cfg.env.obstacle_radius == 200.0 and cfg.env.goal_radius == 400.0  # 20 px, 40 px
     assert cfg.reward.formation_distance == 300.0 and cfg.reward.formation_sigma == 150.0
     assert (cfg.env.leader.speed_min, cfg.env.leader.speed_max) == (100.0, 200.0)
@@ -42,7 +55,7 @@ def test_paper_values_in_si_units():
     assert planner.env == dataclasses.replace(cfg.env, wingmen=3, obstacles_max=10, observation="relative-tgo-plan", plan_target="goal-wait",
                                                 plan_turn_cost=1.0) and planner.sac == cfg.sac
     fast = load_config(ROOT / "configs" / "fast.toml")
-    assert fast.sac == dataclasses.replace(cfg.sac, backward="compiled", bf16=True) and fast.env == cfg.env
+    assert fast.sac == dataclasses.replace(cfg.sac, backward="compiled", bf16=True) and fast.env == Config().env
 
 
 def test_toml_round_trip():
@@ -170,8 +183,8 @@ def test_a_run_saved_before_n_step_existed_keeps_its_one_step_targets():
 
 
 def test_a_run_saved_before_the_relative_observation_keeps_the_papers():
-    data = tomllib.loads(to_toml(Config()))
-    assert config_from_dict(data).env.observation == Config().env.observation == "relative-tgo"  # session 9
+    data = tomllib.loads(to_toml(load_config(PAPER)))
+    assert config_from_dict(data).env.observation == "relative-tgo"  # the default from session 9 to 41
     del data["env"]["observation"]  # as every run saved before session 6 (the shipped MADDPG until session 12)
     assert config_from_dict(data).env.observation == "paper"
     data["env"]["observation"] = "relative"

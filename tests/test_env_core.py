@@ -35,7 +35,7 @@ def test_shapes_and_dtypes():
         assert res.reward.shape == (5, 4) and res.terms.shape == (5, 4, 10)
         assert res.terminated.shape == (5, 4) and res.truncated.shape == (5,) and res.done.shape == (5,)
         assert res.next_obs.shape == (5, 4, d)
-    assert make_env().reset().shape[-1] == 12  # the default: "relative-tgo" (session 9)
+    assert make_env().reset().shape[-1] == 15  # the default: "relative-tgo-plan-ttc" (session 42; "relative-tgo", 12, from session 9)
 
 
 def test_observations_normalised_and_finite():

@@ -237,9 +237,10 @@ def test_export_onnx_runs_in_onnxruntime(run_dir, tmp_path):
         np.testing.assert_allclose(got, ref[role], atol=1e-5)
     manifest = json.loads((tmp_path / "onnx" / "policy.json").read_text())
     assert manifest["files"] == {"leader": "leader.onnx", "wingman": "wingman.onnx"}
-    assert manifest["observation"]["leader"][8:] == ["of", "win", "zero_10", "zero_11"]
-    assert manifest["observation"]["wingman"][10:] == ["leader_speed", "tgo_gap"]
-    assert manifest["observation"]["layout"] == "relative-tgo" and "goal_forward, goal_left" in manifest["observation"]["normalisation"]
+    assert manifest["observation"]["leader"][8:] == ["of", "win", "zero_10", "zero_11", "plan_cos", "plan_sin", "plan_ttc"]
+    assert manifest["observation"]["wingman"][10:] == ["leader_speed", "tgo_gap", "plan_cos", "plan_sin", "plan_ttc"]
+    assert manifest["observation"]["layout"] == "relative-tgo-plan-ttc"  # the default since session 42
+    assert "goal_forward, goal_left" in manifest["observation"]["normalisation"] and "plan_cos, plan_sin" in manifest["observation"]["normalisation"]
     assert manifest["output"]["actor"] == "Polyak average, tau 0.001"
     assert manifest["action"]["scaling"]["wingman"]["acceleration_m_s2"] == 8.0
     assert len(manifest["config_sha256"]) == 64

@@ -3,12 +3,14 @@ one-wingman task, so a reflected transition is one the env really produces, rewa
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from swarmctl.cli import app
-from swarmctl.config import Config
+from swarmctl.config import Config, load_config
 from swarmctl.errors import ConfigError
 from swarmctl.learner.mirror import Mirror
 from swarmctl.learner.replay import ReplaySample
@@ -52,7 +54,7 @@ def test_the_reflection_is_an_exact_symmetry_of_the_env(observation):
 
 
 def test_apply_reflects_about_half_the_rows_and_keeps_rewards():
-    m = Mirror.for_env(Config().env)
+    m = Mirror.for_env(replace(Config().env, observation="relative-tgo"))  # the planner's layouts are not mirrored
     rng = np.random.default_rng(0)
     b, n, d = 4000, 2, m.obs.shape[1]
     sample = ReplaySample(obs=rng.normal(size=(b, n, d)).astype(np.float32), action=rng.uniform(-1, 1, (b, n, 2)).astype(np.float32),
@@ -70,18 +72,20 @@ def test_apply_reflects_about_half_the_rows_and_keeps_rewards():
 
 
 def test_mirror_is_refused_where_the_task_is_not_symmetric():
-    cfg = Config()
+    cfg = load_config(None, ["env.observation=relative-tgo"])
     on = lambda **env: cfg.__class__(env=cfg.env.__class__(**{**vars(cfg.env), **env}), sac=cfg.sac.__class__(**{**vars(cfg.sac), "mirror": True}))  # noqa: E731
     with pytest.raises(ConfigError, match="env.wingmen = 1"):
         resolve_algo(on(wingmen=2), "masac-ca")
     with pytest.raises(ConfigError, match="observations"):
         resolve_algo(on(), "masac-ca+")  # the slot-aware layout
+    with pytest.raises(ConfigError, match="relative-tgo-plan-ttc"):
+        resolve_algo(Config().__class__(sac=cfg.sac.__class__(**{**vars(cfg.sac), "mirror": True})), "masac-ca")  # the built-in planner layout
     assert resolve_algo(on(), "masac-ca").sac.mirror
 
 
 def test_train_with_mirror_and_its_bad_input(tmp_path):
     runner = CliRunner()
-    small = ["--set", "sac.hidden=[32, 32]", "--set", "sac.batch_size=32", "--set", "train.learning_starts=32"]
+    small = ["--set", "sac.hidden=[32, 32]", "--set", "sac.batch_size=32", "--set", "train.learning_starts=32", "--set", "env.observation=relative-tgo"]
     r = runner.invoke(app, ["train", "--episodes", "3", "--run", str(tmp_path / "m"), "--set", "sac.mirror=true", *small])
     assert r.exit_code == 0, r.output
     assert "mirror = true" in (tmp_path / "m" / "config.toml").read_text()
@@ -94,7 +98,7 @@ def test_train_with_mirror_and_its_bad_input(tmp_path):
 def test_arrival_rewards_are_symmetric_too():
     """A steering controller flies both UAVs to the goal, so the arrival, window and
     termination terms are exercised as well (random actions end in a collision)."""
-    env, twin = make_env(auto_reset=False, obstacles=0), make_env(auto_reset=False, obstacles=0)
+    env, twin = (make_env(auto_reset=False, obstacles=0, observation="relative-tgo") for _ in range(2))
     m = Mirror.for_env(env.cfg)
     placed = {**PLACED, "obstacles": []}
     obs, obs_m = env.reset(scenario=placed), twin.reset(scenario=reflected(placed))

@@ -35,7 +35,7 @@ def test_agents_and_spaces():
     for agent in env.agents:
         assert env.observation_space(agent).contains(obs[agent])
         assert env.action_space(agent).shape == (2,)
-    assert env.state().shape == (48,) and env.state_space.contains(env.state())  # 4 UAVs x 12 ("relative-tgo")
+    assert env.state().shape == (60,) and env.state_space.contains(env.state())  # 4 UAVs x 15 ("relative-tgo-plan-ttc")
 
 
 def test_training_defaults_unless_overridden():

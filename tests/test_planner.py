@@ -94,7 +94,7 @@ def _ends_inside(pos, heading, speed, turn, plan, reach):
 
 
 def test_plan_observation_columns():
-    env = make_env(observation="relative-tgo-plan")
+    env = make_env(observation="relative-tgo-plan", plan_target="leader", plan_turn_cost=0.0)  # session 30's planner
     obs = env.reset(scenario=scenario())  # leader east at (5000, 4000), zone 1.5 km ahead, wingman 300 m behind
     assert obs.shape == (1, 2, 14) and obs_fields("relative-tgo-plan")[1][-2:] == ("plan_cos", "plan_sin")
     np.testing.assert_allclose(obs[0, :, 12:14], [[np.cos(np.deg2rad(15)), np.sin(np.deg2rad(15))], [1.0, 0.0]], atol=1e-6)
@@ -106,7 +106,7 @@ def test_plan_observation_columns():
     np.testing.assert_array_equal(goal_obs[0, 0], obs[0, 0])
     # "relative-tgo-plan-ttc": the leader, 1500 - 350 m from the zone's kept circle at 150 m/s, has
     # 7.67 s (column 1 - 7.67 / 10); the wingman 300 m further back 9.67 s
-    ttc = make_env(observation="relative-tgo-plan-ttc").reset(scenario=scenario())
+    ttc = make_env(observation="relative-tgo-plan-ttc", plan_target="leader", plan_turn_cost=0.0).reset(scenario=scenario())
     assert ttc.shape == (1, 2, 15) and obs_fields("relative-tgo-plan-ttc")[0][-3:] == ("plan_cos", "plan_sin", "plan_ttc")
     np.testing.assert_array_equal(ttc[..., :14], obs)
     np.testing.assert_allclose(ttc[0, :, 14], [1.0 - 1150.0 / 150.0 / 10.0, 1.0 - 1450.0 / 150.0 / 10.0], atol=1e-6)

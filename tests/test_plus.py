@@ -79,7 +79,8 @@ def test_relative_plus_observation_in_the_wingmans_body_frame():
     np.testing.assert_array_equal(obs[..., :10], relative)  # the first ten values are the "relative" layout's
     assert obs_fields("relative-plus")[1] == obs_fields("relative")[1] + WINGMAN_RELATIVE_PLUS
     # masac-ca+ picks the 16-value layout that extends the configured one
-    assert resolve_algo(Config(), "masac-ca+").env.observation == "relative-plus"
+    assert resolve_algo(Config(env=replace(Config().env, observation="relative-tgo")), "masac-ca+").env.observation == "relative-plus"
+    assert resolve_algo(Config(), "masac-ca+").env.observation == "relative-tgo-plan-ttc-plus"  # the planner default (session 42)
     paper = Config(env=replace(Config().env, observation="paper"))
     assert resolve_algo(paper, "masac-ca+").env.observation == "plus"
     assert resolve_algo(paper, "masac").env == replace(paper.env, reward="masac")
@@ -156,7 +157,8 @@ def test_plus_parallel_api_test(layout, width):
 def test_plus_trains_evaluates_with_more_wingmen_and_exports(tmp_path):
     run = tmp_path / "plus"
     sets = [x for s in SMALL for x in ("--set", s)]
-    result = runner.invoke(app, ["train", "--algo", "masac-ca+", "--wingmen", "2", "--episodes", "3", "--run", str(run), *sets])
+    result = runner.invoke(app, ["train", "--algo", "masac-ca+", "--wingmen", "2", "--episodes", "3", "--run", str(run), *sets,
+                                 "--set", "env.observation=relative-tgo"])  # the defaults before session 42
     assert result.exit_code == 0, result.output
     result = runner.invoke(app, ["eval", "--run", str(run), "--episodes", "4", "--obstacles", "1", "--wingmen", "1..4", "--json"])
     assert result.exit_code == 0, result.output
@@ -167,7 +169,7 @@ def test_plus_trains_evaluates_with_more_wingmen_and_exports(tmp_path):
     assert result.exit_code == 0, result.output
     manifest = json.loads((out / "policy.json").read_text())
     assert manifest["input"]["shape"] == ["batch", 16]
-    assert manifest["observation"]["layout"] == "relative-plus"  # masac-ca+ on the default layout
+    assert manifest["observation"]["layout"] == "relative-plus"  # masac-ca+ on "relative-tgo"
     assert manifest["observation"]["wingman"][-6:] == list(WINGMAN_RELATIVE_PLUS)
     obs = np.random.default_rng(1).uniform(-1, 1, (8, 16)).astype(np.float32)
     assert run_exported("onnx", out / "wingman.onnx", obs).shape == (8, 2)
