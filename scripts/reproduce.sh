@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 35 groups x 5 seeds, some MADDPG runs fly to the timeouts)
+#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 37 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #   FORMATION_BOUND=0 scripts/reproduce.sh  # without the formation-keeping bound (step 4)
@@ -98,25 +98,35 @@ printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
 # The built-in defaults (session 42: MASAC-CA at the paper's settings with the planner's heading
 # and time to a zone in every observation), trained by the README's command: two Ray workers
 # on both cores, one run at a time.
+# masac-ca-default-sat: the same trained with env.plan_saturate (session 43).
 for seed in $SEEDS; do
   run="$OUT/masac-ca-default-s$seed"
   [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" > "$run.log" 2>&1
+  run="$OUT/masac-ca-default-sat-s$seed"
+  [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" --set env.plan_saturate=true > "$run.log" 2>&1
 done
 # The random policy: a one-episode "run" so its evaluations are stored like the others.
 [ -f "$OUT/random/checkpoints/latest.pt" ] || swarmctl train --workers 0 --algo random --episodes 1 --run "$OUT/random" > /dev/null
 
 # 2. Evaluate every run: Table 4 rows (1..5 wingmen), robustness, obstacle-density sweep.
+#    evaluate RUN SUFFIX [--set ...]: every evaluation, its label ending in SUFFIX.
+evaluate() {
+  local run=$1 sfx=$2; shift 2
+  swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label "table4$sfx" --json "$@" > /dev/null
+  swarmctl eval --run "$run" --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label "robust$sfx" --json "$@" > /dev/null
+  # the same with the geofence shield (not in the paper, docs/model.md deviation 37), 1 and 3 wingmen (the paper's Figure 9)
+  swarmctl eval --run "$run" --wingmen 1,3 --obstacles 10 --perturb-goal --shield 2 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label "robust-shield$sfx" --json "$@" > /dev/null
+  swarmctl eval --run "$run" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label "sweep$sfx" --json "$@" > /dev/null
+  # the seed to ship is picked on these (session 15), so the reported rows above stay unbiased
+  swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label "validation$sfx" --json "$@" > /dev/null
+  # and the robustness test's rows on it (session 36): the pick's score is the mean MSR over all seven rows
+  swarmctl eval --run "$run" --wingmen 1,3 --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label "validation-robust$sfx" --json "$@" > /dev/null
+}
 for run in "$OUT"/*/; do
   run=${run%/}
-  swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label table4 --json > /dev/null
-  swarmctl eval --run "$run" --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust --json > /dev/null
-  # the same with the geofence shield (not in the paper, docs/model.md deviation 37), 1 and 3 wingmen (the paper's Figure 9)
-  swarmctl eval --run "$run" --wingmen 1,3 --obstacles 10 --perturb-goal --shield 2 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label robust-shield --json > /dev/null
-  swarmctl eval --run "$run" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label sweep --json > /dev/null
-  # the seed to ship is picked on these (session 15), so the reported rows above stay unbiased
-  swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation --json > /dev/null
-  # and the robustness test's rows on it (session 36): the pick's score is the mean MSR over all seven rows
-  swarmctl eval --run "$run" --wingmen 1,3 --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$VAL_SEED" --label validation-robust --json > /dev/null
+  evaluate "$run" ""
+  # the README's runs flown with env.plan_saturate too: group masac-ca-default@sat in the tables (session 43)
+  if [[ $(basename "$run") == masac-ca-default-s* ]]; then evaluate "$run" "@sat" --set env.plan_saturate=true; fi
 done
 
 # 3. Tables, figures, reference runs.

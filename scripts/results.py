@@ -11,6 +11,10 @@ with the best mean MSR over the rows of its validation evaluations on eval seed 
 (`validation`: 1..5 wingmen, 1 zone; with `validation-robust`, the robustness test with 1 and
 3 wingmen, where every run of the group has it, session 36; Table 4's rows for groups
 evaluated before session 15), the one shipped as runs/reference/<algo>.
+
+An evaluation labelled `<label>@<tag>` (e.g. `table4@sat`, the same rows flown with
+`swarmctl eval --set env.plan_saturate=true`, session 43) counts as evaluation `<label>` of a
+group `<algo>@<tag>`: the same trainings flown another way, so a table shows both side by side.
 """
 
 from __future__ import annotations
@@ -36,8 +40,20 @@ PAPER_TABLE4 = {  # Hu et al. 2025, Table 4 (MSR %, FKR %), rows 2-5 read as win
 }
 
 
+def split_flown(algo: str, evals: dict) -> dict[str, dict]:
+    """A run's evaluations by group: {algo: {label: ev}} for plain labels, plus
+    {f"{algo}@{tag}": {label: ev}} for labels `label@tag` (the run flown another way)."""
+    groups: dict = defaultdict(dict)
+    for label, ev in evals.items():
+        base, _, tag = label.partition("@")
+        groups[f"{algo}@{tag}" if tag else algo][base] = ev
+    groups.setdefault(algo, {})
+    return dict(groups)
+
+
 def collect(root: Path) -> dict:
-    """{algo: {seed: {"evals": ..., "wall_time": s, "success_last_100": ...}}}."""
+    """{algo: {seed: {"evals": ..., "wall_time": s, "success_last_100": ...}}}; a run's
+    `<label>@<tag>` evaluations make it a run of group `<algo>@<tag>` too (`split_flown`)."""
     out: dict = defaultdict(dict)
     for h5 in sorted(root.glob("*/run.h5")):
         m = re.fullmatch(r"(.+)-s(\d+)", h5.parent.name)
@@ -47,12 +63,13 @@ def collect(root: Path) -> dict:
             eps = f["episodes"]
             success = eps["success"][...] if "success" in eps else np.zeros(0)
             wall = float(f["counters"].attrs.get("wall_time", np.nan))
-        out[algo][seed] = {"evals": evals, "wall_time": wall, "success_last_100": float(success[-100:].mean()) if len(success) else None,
-                           "episodes": int(len(success))}
-    order = ["masac-ca", "masac-ca-floor1", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step",
+        for group, group_evals in split_flown(algo, evals).items():
+            out[group][seed] = {"evals": group_evals, "wall_time": wall, "episodes": int(len(success)),
+                                "success_last_100": float(success[-100:].mean()) if len(success) else None}
+    order = ["masac-ca-default", "masac-ca-default@sat", "masac-ca-default-sat", "masac-ca", "masac-ca-floor1", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step",
              "masac-ca-mixed", "masac-ca-dtgo", "masac-ca-compiled", "masac-ca+", "masac-ca+-floor1", "masac-ca+-s8", "masac",
              "masac-defaults", "masac-defaults-floor1", "maddpg", "maddpg-defaults", "maddpg-defaults-floor1", "random"]
-    return {a: dict(sorted(out[a].items())) for a in sorted(out, key=lambda a: (order.index(a) if a in order else 9, a))}
+    return {a: dict(sorted(out[a].items())) for a in sorted(out, key=lambda a: (order.index(a) if a in order else order.index("masac-ca+") - 0.5, a))}
 
 
 def cell_stats(runs: dict, label: str, key_of) -> dict:
@@ -130,6 +147,8 @@ def markdown(data: dict) -> str:
         lines.append("")
     lines += ["### Trainings", "", "| algo | seed | episodes | training success, last 100 | wall time (s) |", "|---|---|---|---|---|"]
     for algo, runs in data.items():
+        if "@" in algo:
+            continue  # the same trainings as the group's without the tag
         for seed, r in sorted(runs.items()):
             sl = "-" if r["success_last_100"] is None else f"{r['success_last_100']:.0%}"
             lines.append(f"| {algo} | {seed} | {r['episodes']} | {sl} | {r['wall_time']:.0f} |")

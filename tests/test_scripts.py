@@ -207,6 +207,31 @@ def test_results_best_seed_counts_the_robustness_rows_where_every_run_has_them()
     assert run_score(tied[0]["evals"], ("validation", "missing")) is None
 
 
+def test_results_reads_label_at_tag_as_the_same_runs_flown_another_way():
+    from results import best_seed, markdown, split_flown
+
+    evals = stored(table4=[1.0, 0.98], validation=[0.97, 0.96]) | {
+        f"{label}@sat": ev for label, ev in stored(table4=[1.0, 1.0], validation=[1.0, 0.99]).items()}
+    groups = split_flown("masac-ca-default", evals)
+    assert sorted(groups) == ["masac-ca-default", "masac-ca-default@sat"]
+    assert sorted(groups["masac-ca-default@sat"]) == ["table4", "validation"]
+    assert [c["msr"] for c in groups["masac-ca-default@sat"]["table4"]["cells"]] == [1.0, 1.0]
+    assert split_flown("random", {}) == {"random": {}}
+    # both groups render their own rows and pick their own seed
+    cells = lambda msr: [{"wingmen": k + 1, "msr": m, "fkr": 0.1, "duration": 200.0, "path_length": 5e3, "energy": 150.0,
+                          "collisions": 0.0, "abruptness": 0.0} for k, m in enumerate(msr)]
+    data = {g: {0: {"evals": {"table4": {"cells": cells([0.9, 0.8])}, "validation": {"cells": cells(v)}}, "wall_time": 300.0,
+                    "success_last_100": 0.97, "episodes": 800},
+                1: {"evals": {"table4": {"cells": cells([0.9, 0.8])}, "validation": {"cells": cells(w)}}, "wall_time": 310.0,
+                    "success_last_100": 0.98, "episodes": 800}}
+            for g, v, w in (("masac-ca-default", [0.99, 0.9], [0.9, 0.9]), ("masac-ca-default@sat", [0.9, 0.9], [1.0, 1.0]))}
+    assert best_seed(data["masac-ca-default"]) == 0 and best_seed(data["masac-ca-default@sat"]) == 1
+    table = markdown(data)
+    assert "| masac-ca-default@sat | 2 | 2 | 80.0 ± 0.0 |" in table and "masac-ca-default: 0, masac-ca-default@sat: 1" in table
+    trainings = table.split("### Trainings")[1]
+    assert "| masac-ca-default | 1 | 800 | 98% | 310 |" in trainings and "@sat" not in trainings.split("Best seed")[0]
+
+
 def test_ship_reference_compares_runs_on_the_validation_rows_both_carry():
     from ship_reference import compare
 
