@@ -66,10 +66,13 @@ def collect(root: Path) -> dict:
         for group, group_evals in split_flown(algo, evals).items():
             out[group][seed] = {"evals": group_evals, "wall_time": wall, "episodes": int(len(success)),
                                 "success_last_100": float(success[-100:].mean()) if len(success) else None}
-    order = ["masac-ca-default", "masac-ca-default@sat", "masac-ca-default-sat", "masac-ca", "masac-ca-floor1", "masac-ca-autograd", "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step",
-             "masac-ca-mixed", "masac-ca-dtgo", "masac-ca-compiled", "masac-ca+", "masac-ca+-floor1", "masac-ca+-s8", "masac",
-             "masac-defaults", "masac-defaults-floor1", "maddpg", "maddpg-defaults", "maddpg-defaults-floor1", "random"]
-    return {a: dict(sorted(out[a].items())) for a in sorted(out, key=lambda a: (order.index(a) if a in order else order.index("masac-ca+") - 0.5, a))}
+    order = ["masac-ca-default", "masac-ca-default@sat", "masac-ca-default-sat", "masac-ca", "masac-ca-floor1", "masac-ca-autograd",
+             "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step", "masac-ca-mixed", "masac-ca-dtgo", "masac-ca-compiled",
+             "masac-ca+", "masac-ca+-floor1", "masac-ca+-s8", "masac", "masac-defaults", "masac-defaults-floor1", "maddpg", "maddpg-defaults",
+             "maddpg-defaults-floor1", "random"]
+    rank = {a: i for i, a in enumerate(order)}
+    other = rank["masac-ca+"] - 0.5  # groups not listed (the planner's) go after masac-ca-compiled
+    return {a: dict(sorted(out[a].items())) for a in sorted(out, key=lambda a: (rank.get(a, other), a))}
 
 
 def cell_stats(runs: dict, label: str, key_of) -> dict:
