@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 37 groups x 5 seeds, some MADDPG runs fly to the timeouts)
+#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 38 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #   FORMATION_BOUND=0 scripts/reproduce.sh  # without the formation-keeping bound (step 4)
@@ -99,21 +99,27 @@ printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
 # and time to a zone in every observation), trained by the README's command: two Ray workers
 # on both cores, one run at a time.
 # masac-ca-default-sat: the same trained with env.plan_saturate (session 43).
+# masac-ca-default-mixed: the same with 1..10 zones per training episode (session 44).
 for seed in $SEEDS; do
   run="$OUT/masac-ca-default-s$seed"
   [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" > "$run.log" 2>&1
   run="$OUT/masac-ca-default-sat-s$seed"
   [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" --set env.plan_saturate=true > "$run.log" 2>&1
+  run="$OUT/masac-ca-default-mixed-s$seed"
+  [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" --set env.obstacles_max=10 > "$run.log" 2>&1
 done
 # The random policy: a one-episode "run" so its evaluations are stored like the others.
 [ -f "$OUT/random/checkpoints/latest.pt" ] || swarmctl train --workers 0 --algo random --episodes 1 --run "$OUT/random" > /dev/null
 
 # 2. Evaluate every run: Table 4 rows (1..5 wingmen), robustness, obstacle-density sweep.
 #    evaluate RUN SUFFIX [--set ...]: every evaluation, its label ending in SUFFIX.
+#    The README's groups (masac-ca-default*) fly the robustness test with 3 wingmen too, the
+#    paper's Figure 9 swarm (session 44); the others with 1, as they were reported.
 evaluate() {
-  local run=$1 sfx=$2; shift 2
+  local run=$1 sfx=$2 robust=1; shift 2
+  [[ $(basename "$run") == masac-ca-default-* ]] && robust=1,3
   swarmctl eval --run "$run" --wingmen 1..5 --obstacles 1 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label "table4$sfx" --json "$@" > /dev/null
-  swarmctl eval --run "$run" --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label "robust$sfx" --json "$@" > /dev/null
+  swarmctl eval --run "$run" --wingmen "$robust" --obstacles 10 --perturb-goal --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label "robust$sfx" --json "$@" > /dev/null
   # the same with the geofence shield (not in the paper, docs/model.md deviation 37), 1 and 3 wingmen (the paper's Figure 9)
   swarmctl eval --run "$run" --wingmen 1,3 --obstacles 10 --perturb-goal --shield 2 --episodes 100 --dt 0.1 --seed "$EVAL_SEED" --label "robust-shield$sfx" --json "$@" > /dev/null
   swarmctl eval --run "$run" --obstacles 1..10 --episodes 100 --dt 1 --seed "$EVAL_SEED" --label "sweep$sfx" --json "$@" > /dev/null
@@ -125,8 +131,11 @@ evaluate() {
 for run in "$OUT"/*/; do
   run=${run%/}
   evaluate "$run" ""
-  # the README's runs flown with env.plan_saturate too: group masac-ca-default@sat in the tables (session 43)
-  if [[ $(basename "$run") == masac-ca-default-s* ]]; then evaluate "$run" "@sat" --set env.plan_saturate=true; fi
+  # the README's runs flown with env.plan_saturate too: groups masac-ca-default@sat (session 43)
+  # and masac-ca-default-mixed@sat (session 44) in the tables
+  case $(basename "$run") in
+    masac-ca-default-s[0-9]*|masac-ca-default-mixed-s[0-9]*) evaluate "$run" "@sat" --set env.plan_saturate=true;;
+  esac
 done
 
 # 3. Tables, figures, reference runs.
