@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 38 groups x 5 seeds, some MADDPG runs fly to the timeouts)
+#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 39 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #   FORMATION_BOUND=0 scripts/reproduce.sh  # without the formation-keeping bound (step 4)
@@ -90,23 +90,33 @@ for seed in $SEEDS; do
          "masac-ca-plan-saturate masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400"  # the same for masac-ca-plan (session 40)
          "masac-ca+-plan-clear-saturate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400")  # slot-clear trained with the saturated sine (session 41)
 done
+# A run already begun (it has a checkpoint: reproduce.sh was stopped, or the run is done) is
+# resumed to its total instead of trained anew, so that no half-trained policy is evaluated; a
+# finished run resumes as a no-op in seconds.
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
   run="'"$OUT"'/$0-s$2"
-  [ -f "$run/checkpoints/latest.pt" ] && exit 0
+  if [ -f "$run/checkpoints/latest.pt" ]; then
+    OMP_NUM_THREADS=1 swarmctl train --workers 0 --resume --run "$run" >> "$run.log" 2>&1; exit
+  fi
   cfg=(--config configs/paper.toml); [[ " ${*:3} " == *" --config "* ]] && cfg=()
   OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo "$1" --seed "$2" --run "$run" "${cfg[@]}" "${@:3}" > "$run.log" 2>&1'
 # The built-in defaults (session 42: MASAC-CA at the paper's settings with the planner's heading
 # and time to a zone in every observation), trained by the README's command: two Ray workers
 # on both cores, one run at a time.
 # masac-ca-default-sat: the same trained with env.plan_saturate (session 43).
-# masac-ca-default-mixed: the same with 1..10 zones per training episode (session 44).
+# masac-ca-default-mixed: the same with 1..10 zones per training episode (session 44); -mixed5 with 1..5.
+# train_or_resume RUN WORKERS OPTION...: as the jobs above, a run already begun is resumed.
+train_or_resume() {
+  local run=$1 workers=$2; shift 2
+  if [ -f "$run/checkpoints/latest.pt" ]; then swarmctl train --workers "$workers" --resume --run "$run" >> "$run.log" 2>&1
+  else swarmctl train --workers "$workers" --run "$run" "$@" > "$run.log" 2>&1; fi
+}
 for seed in $SEEDS; do
-  run="$OUT/masac-ca-default-s$seed"
-  [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" > "$run.log" 2>&1
-  run="$OUT/masac-ca-default-sat-s$seed"
-  [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" --set env.plan_saturate=true > "$run.log" 2>&1
-  run="$OUT/masac-ca-default-mixed-s$seed"
-  [ -f "$run/checkpoints/latest.pt" ] || swarmctl train --workers 2 --seed "$seed" --run "$run" --set env.obstacles_max=10 > "$run.log" 2>&1
+  train_or_resume "$OUT/masac-ca-default-s$seed" 2 --seed "$seed"
+  train_or_resume "$OUT/masac-ca-default-sat-s$seed" 2 --seed "$seed" --set env.plan_saturate=true
+  train_or_resume "$OUT/masac-ca-default-mixed-s$seed" 2 --seed "$seed" --set env.obstacles_max=10
+  # masac-ca-default-mixed5: 1..5 zones, trained in process on one core (session 44)
+  OMP_NUM_THREADS=1 train_or_resume "$OUT/masac-ca-default-mixed5-s$seed" 0 --seed "$seed" --set env.obstacles_max=5
 done
 # The random policy: a one-episode "run" so its evaluations are stored like the others.
 [ -f "$OUT/random/checkpoints/latest.pt" ] || swarmctl train --workers 0 --algo random --episodes 1 --run "$OUT/random" > /dev/null
@@ -132,9 +142,9 @@ for run in "$OUT"/*/; do
   run=${run%/}
   evaluate "$run" ""
   # the README's runs flown with env.plan_saturate too: groups masac-ca-default@sat (session 43)
-  # and masac-ca-default-mixed@sat (session 44) in the tables
+  # and masac-ca-default-mixed@sat, -mixed5@sat (session 44) in the tables
   case $(basename "$run") in
-    masac-ca-default-s[0-9]*|masac-ca-default-mixed-s[0-9]*) evaluate "$run" "@sat" --set env.plan_saturate=true;;
+    masac-ca-default-s[0-9]*|masac-ca-default-mixed-s[0-9]*|masac-ca-default-mixed5-s[0-9]*) evaluate "$run" "@sat" --set env.plan_saturate=true;;
   esac
 done
 
