@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/results.md's numbers and figures from scratch with the shipped commands.
 #
-#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 39 groups x 5 seeds, some MADDPG runs fly to the timeouts)
+#   scripts/reproduce.sh                 # everything (a day or two on a 2-core machine: 40 groups x 5 seeds, some MADDPG runs fly to the timeouts)
 #   SEEDS="0 1" scripts/reproduce.sh     # fewer seeds
 #   OUT=runs/repro scripts/reproduce.sh  # where the runs go (default runs/repro)
 #   FORMATION_BOUND=0 scripts/reproduce.sh  # without the formation-keeping bound (step 4)
@@ -115,8 +115,9 @@ for seed in $SEEDS; do
   train_or_resume "$OUT/masac-ca-default-s$seed" 2 --seed "$seed"
   train_or_resume "$OUT/masac-ca-default-sat-s$seed" 2 --seed "$seed" --set env.plan_saturate=true
   train_or_resume "$OUT/masac-ca-default-mixed-s$seed" 2 --seed "$seed" --set env.obstacles_max=10
-  # masac-ca-default-mixed5: 1..5 zones, trained in process on one core (session 44)
+  # masac-ca-default-mixed5: 1..5 zones, trained in process on one core; -mixed5r the README's way (session 44)
   OMP_NUM_THREADS=1 train_or_resume "$OUT/masac-ca-default-mixed5-s$seed" 0 --seed "$seed" --set env.obstacles_max=5
+  train_or_resume "$OUT/masac-ca-default-mixed5r-s$seed" 2 --seed "$seed" --set env.obstacles_max=5
 done
 # The random policy: a one-episode "run" so its evaluations are stored like the others.
 [ -f "$OUT/random/checkpoints/latest.pt" ] || swarmctl train --workers 0 --algo random --episodes 1 --run "$OUT/random" > /dev/null
@@ -142,9 +143,9 @@ for run in "$OUT"/*/; do
   run=${run%/}
   evaluate "$run" ""
   # the README's runs flown with env.plan_saturate too: groups masac-ca-default@sat (session 43)
-  # and masac-ca-default-mixed@sat, -mixed5@sat (session 44) in the tables
+  # and masac-ca-default-mixed@sat, -mixed5@sat, -mixed5r@sat (session 44) in the tables
   case $(basename "$run") in
-    masac-ca-default-s[0-9]*|masac-ca-default-mixed-s[0-9]*|masac-ca-default-mixed5-s[0-9]*) evaluate "$run" "@sat" --set env.plan_saturate=true;;
+    masac-ca-default-s[0-9]*|masac-ca-default-mixed*-s[0-9]*) evaluate "$run" "@sat" --set env.plan_saturate=true;;
   esac
 done
 
