@@ -90,27 +90,23 @@ for seed in $SEEDS; do
          "masac-ca-plan-saturate masac-ca $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400"  # the same for masac-ca-plan (session 40)
          "masac-ca+-plan-clear-saturate masac-ca+ $seed --config configs/planner.toml --set env.observation=relative-tgo-plan-ttc --set env.plan_target=slot-clear --set env.plan_saturate=true --episodes 1200 --set train.snapshot_every=400")  # slot-clear trained with the saturated sine (session 41)
 done
-# A run already begun (it has a checkpoint: reproduce.sh was stopped, or the run is done) is
-# resumed to its total instead of trained anew, so that no half-trained policy is evaluated; a
-# finished run resumes as a no-op in seconds.
-printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
-  run="'"$OUT"'/$0-s$2"
-  if [ -f "$run/checkpoints/latest.pt" ]; then
-    OMP_NUM_THREADS=1 swarmctl train --workers 0 --resume --run "$run" >> "$run.log" 2>&1; exit
-  fi
-  cfg=(--config configs/paper.toml); [[ " ${*:3} " == *" --config "* ]] && cfg=()
-  OMP_NUM_THREADS=1 swarmctl train --workers 0 --algo "$1" --seed "$2" --run "$run" "${cfg[@]}" "${@:3}" > "$run.log" 2>&1'
-# The built-in defaults (session 42: MASAC-CA at the paper's settings with the planner's heading
-# and time to a zone in every observation), trained by the README's command: two Ray workers
-# on both cores, one run at a time.
-# masac-ca-default-sat: the same trained with env.plan_saturate (session 43).
-# masac-ca-default-mixed: the same with 1..10 zones per training episode (session 44); -mixed5 with 1..5.
-# train_or_resume RUN WORKERS OPTION...: as the jobs above, a run already begun is resumed.
+# train_or_resume RUN WORKERS OPTION...: train RUN, or, where it was already begun (it has a
+# checkpoint: reproduce.sh was stopped, or the run is done), resume it to its total, so that no
+# half-trained policy is evaluated; a finished run resumes as a no-op in seconds.
 train_or_resume() {
   local run=$1 workers=$2; shift 2
   if [ -f "$run/checkpoints/latest.pt" ]; then swarmctl train --workers "$workers" --resume --run "$run" >> "$run.log" 2>&1
   else swarmctl train --workers "$workers" --run "$run" "$@" > "$run.log" 2>&1; fi
 }
+export -f train_or_resume
+printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
+  cfg=(--config configs/paper.toml); [[ " ${*:3} " == *" --config "* ]] && cfg=()
+  OMP_NUM_THREADS=1 train_or_resume "'"$OUT"'/$0-s$2" 0 --algo "$1" --seed "$2" "${cfg[@]}" "${@:3}"'
+# The built-in defaults (session 42: MASAC-CA at the paper's settings with the planner's heading
+# and time to a zone in every observation), trained by the README's command: two Ray workers
+# on both cores, one run at a time.
+# masac-ca-default-sat: the same trained with env.plan_saturate (session 43).
+# masac-ca-default-mixed: the same with 1..10 zones per training episode (session 44); -mixed5 with 1..5.
 for seed in $SEEDS; do
   train_or_resume "$OUT/masac-ca-default-s$seed" 2 --seed "$seed"
   train_or_resume "$OUT/masac-ca-default-sat-s$seed" 2 --seed "$seed" --set env.plan_saturate=true

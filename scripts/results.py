@@ -66,7 +66,8 @@ def collect(root: Path) -> dict:
         for group, group_evals in split_flown(algo, evals).items():
             out[group][seed] = {"evals": group_evals, "wall_time": wall, "episodes": int(len(success)),
                                 "success_last_100": float(success[-100:].mean()) if len(success) else None}
-    order = ["masac-ca-default", "masac-ca-default@sat", "masac-ca-default-sat", "masac-ca", "masac-ca-floor1", "masac-ca-autograd",
+    order = ["masac-ca-default", "masac-ca-default@sat", "masac-ca-default-sat", "masac-ca-default-mixed", "masac-ca-default-mixed@sat",
+             "masac-ca-default-mixed5", "masac-ca-default-mixed5@sat", "masac-ca-default-mixed5r", "masac-ca-default-mixed5r@sat", "masac-ca", "masac-ca-floor1", "masac-ca-autograd",
              "masac-ca-s8", "masac-ca-nonorm", "masac-ca-paperobs", "masac-ca-1step", "masac-ca-mixed", "masac-ca-dtgo", "masac-ca-compiled",
              "masac-ca+", "masac-ca+-floor1", "masac-ca+-s8", "masac", "masac-defaults", "masac-defaults-floor1", "maddpg", "maddpg-defaults",
              "maddpg-defaults-floor1", "random"]
